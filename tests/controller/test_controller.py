@@ -77,6 +77,22 @@ def test_one_solve_keeps_the_footprint_the_margin_off_a_polygon_across_the_refer
     assert out.horizon[-1, 2] < 3.0 - 0.1      # the DCBF decay makes it slow down
 
 
+def test_with_more_obstacles_than_slots_the_one_the_plan_drives_towards_enters():
+    params = MpcParams(solver='ipopt', deadline=1.0, max_obstacles=1)
+    controller = MpcController(params, VEHICLE)
+    wall = ConvexPolygon.rectangle(8.0, 0.0, 1.0, 6.0)
+    # Nearer to the car than the wall, but beside and behind it: the horizon moves away from it.
+    beside = ConvexPolygon.rectangle(-2.0, 3.0, 1.0, 1.0)
+    state = np.array([0.0, 0.0, 3.0, 0.0])
+    gaps = [clearance(VEHICLE.footprint(0.0, 0.0, 0.0), [o]) for o in (beside, wall)]
+    assert gaps[0] < gaps[1]
+    out = controller.step(state, _straight_reference(), [beside, wall], now=0.0, ids=['beside', 'wall'])
+    assert not out.fallback, out.reason
+    assert out.obstacles == 1 and controller._slot_ids == ['wall']
+    for x, y, _, theta in out.horizon[1:params.cbf_horizon + 1]:
+        assert clearance(VEHICLE.footprint(x, y, theta), [wall]) >= params.clearance_margin - 1e-3
+
+
 def test_forced_solver_failure_falls_back_to_the_plan_then_brakes():
     params = MpcParams(solver='ipopt', fallback_steps=2)
     controller = MpcController(params, VEHICLE)

@@ -244,17 +244,26 @@ class MpcController:
             self._packed_key, self._packed_source = key, list(obstacles)
         return self._packed
 
-    def _in_range(self, centres, packed: PackedPolygons, ids) -> Tuple[List[tuple], np.ndarray]:
-        """(distance, key, polygon, disc distances) of every obstacle within the inclusion radius,
-        nearest first (distance of the car's cover discs); and the indices of the polygons within
-        reach of a stop, which every plan and stop is checked against."""
+    def _in_range(self, centres, packed: PackedPolygons, ids, ahead=None) -> Tuple[List[tuple], np.ndarray]:
+        """(distance, key, polygon, disc distances) of every obstacle within the inclusion radius
+        of the car's cover discs `centres`, the most relevant first; and the indices of the
+        polygons within reach of a stop, which every plan and stop is checked against.
+
+        Relevance is the nearest approach of the discs along `ahead` (disc centres over the
+        expected horizon; default: where the car is): when there are more obstacles in range
+        than slots, the ones the plan drives towards enter the OCP, not the ones beside or
+        behind the car (perception splits one object into several polygons, which would
+        otherwise fill the slots)."""
         if not len(packed):
             return [], np.zeros(0, dtype=int)
         disc = packed.signed_distance(centres)                          # (n, D)
         gap = disc.min(axis=1) - self.cover.radius
         near = np.flatnonzero(gap <= self.inclusion_radius)
         checked = np.flatnonzero(gap <= self.check_radius)
-        return [(gap[i], ids[i], packed.polygons[i], disc[i]) for i in near[np.argsort(gap[near])]], checked
+        rank = gap if ahead is None or not len(near) else np.full(len(gap), np.inf)
+        if ahead is not None and len(near):
+            rank[near] = packed.signed_distance(ahead.reshape(-1, 2), near).min(axis=1)
+        return [(gap[i], ids[i], packed.polygons[i], disc[i]) for i in near[np.argsort(rank[near], kind='stable')]], checked
 
     def _facets(self, poly: ConvexPolygon, points: np.ndarray) -> np.ndarray:
         """Indices (ascending) of the facets that face `points` most; all when they fit."""
@@ -285,13 +294,14 @@ class MpcController:
         # Headings of the reference taken near the car's own, so that the cost sees the short way.
         reference[:, 3] = state[3] + np.unwrap(wrap_angle(reference[:, 3] - state[3]))
 
-        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids), ids)
+        guess = self._guess(state, reference, now)
+        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids), ids,
+                                         ahead=self.cover.centres(guess))
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
         previous = {key: s for s, key in enumerate(self._slot_ids)}
         ordered = sorted(in_range, key=lambda item: previous.get(item[1], len(previous) + item[0]))
-        guess = self._guess(state, reference, now)
         K, S = problem.K, problem.S
         A = np.zeros((K, S, 2))
         b = np.full((K, S), PAD_OFFSET)
