@@ -176,6 +176,7 @@ mpc_controller:
     max_iter: 100                       # solver iteration limit
     tolerance: 0.0001                   # solver tolerance (tuned solvers)
     acceptable_tolerance: 0.001         # solver acceptable tolerance (tuned solvers)
+    feasible_tolerance: 0.0001          # an unconverged solve whose iterate violates nothing by more than this is used (feasible, not optimal; plan checks still apply); 0 = only converged solves
     codegen_dir: ''                     # cache of compiled OCPs for the *_jit solvers; '' = ~/.cache/nmpcb/codegen
     deadline: 0.05                      # wall-time budget of one solve [s]; a later result is not used
     fallback_steps: 5                   # steps the previous plan may stand in for a failed solve before the car brakes (as much as checks clear)

@@ -179,6 +179,54 @@ def test_iteration_limit_counts_as_failure_and_never_reaches_the_car():
     assert controller.fallbacks['brake'] == 1 and out.speed < 3.0
 
 
+class _ReportsUnconverged:
+    """A solver whose result is as computed but whose stats say it did not converge."""
+
+    def __init__(self, solver):
+        self._solver = solver
+
+    def __call__(self, **kwargs):
+        return self._solver(**kwargs)
+
+    def stats(self):
+        return {**self._solver.stats(), 'success': False, 'return_status': 'stopped'}
+
+
+@pytest.mark.parametrize('tolerance', [1e-4, 0.0])
+def test_an_unconverged_solve_is_used_only_when_its_iterate_is_feasible(tolerance):
+    controller = MpcController(MpcParams(solver='ipopt', deadline=1.0, feasible_tolerance=tolerance), VEHICLE)
+    for problem in controller.problems:
+        problem._solver = _ReportsUnconverged(problem._solver)
+    out = controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference(),
+                          [ConvexPolygon.rectangle(9.0, 0.0, 1.0, 6.0)], now=0.0)
+    if tolerance:
+        assert not out.fallback and out.status == 'feasible_unconverged (stopped)'
+        assert controller.accepted_unconverged == 1
+    else:
+        assert out.fallback and out.reason == 'solver_failed' and controller.accepted_unconverged == 0
+
+
+def test_an_iterate_that_breaks_the_dynamics_is_not_feasible():
+    controller = MpcController(MpcParams(solver='ipopt', deadline=1.0), VEHICLE)
+    problem = controller.problems[1]
+    seen = {}
+    solve = problem.solve
+
+    def keep(*args):
+        seen['args'], seen['sol'] = args, solve(*args)
+        return seen['sol']
+    problem.solve = keep
+    controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference(),
+                    [ConvexPolygon.rectangle(9.0, 0.0, 1.0, 6.0)], now=0.0)
+    state, previous_input, reference, A, b, h, _ = seen['args']
+    p = np.concatenate([state, previous_input, reference.ravel(), A.reshape(-1, 2).ravel(order='F'),
+                        b.ravel(), h.ravel()])
+    w = seen['sol'].w.copy()
+    assert problem._feasible(w, p)
+    w[problem.layout.index['x'][3, 0]] += 0.01      # a state off the bicycle model by 1 cm
+    assert not problem._feasible(w, p)
+
+
 @pytest.mark.parametrize('bad', ['state', 'reference'])
 def test_nan_input_brakes_and_is_counted(bad):
     controller = MpcController(MpcParams(solver='ipopt'), VEHICLE)

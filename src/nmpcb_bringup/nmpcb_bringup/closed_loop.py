@@ -66,6 +66,7 @@ class RunRecord:
     obstacles: List[int] = field(default_factory=list)         # obstacles in the OCP per step
     fallbacks: Dict[str, int] = field(default_factory=dict)    # by reason
     failures: int = 0                                          # steps whose solve was not used
+    unconverged: int = 0                                       # used solves that were feasible, not converged
     rejected_commands: int = 0
     min_clearance: float = float('inf')                        # true footprint, metres
     trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
@@ -89,6 +90,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     reference = None
     step = 0
     fallbacks_before = Counter(controller.fallbacks)
+    unconverged_before = controller.accepted_unconverged
     while sim.outcome is Outcome.RUNNING:
         now = sim.time
         if reference is None or step % replan_every == 0:
@@ -120,5 +122,6 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     record.time = sim.time
     record.min_clearance = float(sim.min_clearance)
     record.fallbacks = dict(Counter(controller.fallbacks) - fallbacks_before)
+    record.unconverged = controller.accepted_unconverged - unconverged_before
     record.trajectory = np.array(trajectory)
     return record

@@ -20,7 +20,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from nmpcb_controller.ocp import (PAD_OFFSET, MpcParams, MpcProblem, Solution, effective_inclusion_radius,
+from nmpcb_controller.ocp import (FEASIBLE_STATUS, PAD_OFFSET, MpcParams, MpcProblem, Solution, effective_inclusion_radius,
                                   stop_reach)
 from nmpcb_sim.geometry import Circle, ConvexPolygon, wrap_angle
 from nmpcb_sim.vehicle import VehicleParams
@@ -217,6 +217,7 @@ class MpcController:
         self.check_radius = max(self.inclusion_radius, stop_reach(params, vehicle))
         self.fallbacks: Counter = Counter()
         self.solve_failures: Counter = Counter()
+        self.accepted_unconverged = 0      # solves used as feasible though not converged
         self._packed: Optional[PackedPolygons] = None
         self._packed_key: tuple = ()
         self._packed_source: list = []
@@ -350,6 +351,7 @@ class MpcController:
             return self._fallback(state, now, reason, checked, status=sol.status, solve_time=sol.solve_time,
                                   iterations=sol.iterations, obstacles=K)
         self._stop = stop
+        self.accepted_unconverged += sol.status.startswith(FEASIBLE_STATUS)
         return self._command(sol.inputs[0], state, sol.states, sol.status, sol.solve_time,
                              sol.iterations, '', K, now)
 

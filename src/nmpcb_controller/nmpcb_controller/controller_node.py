@@ -199,6 +199,7 @@ class ControllerNode(Node):
         d.set('iterations', out.iterations)
         d.set('solver_status', out.status)
         d.set('obstacles_in_ocp', out.obstacles)
+        d.set('accepted_unconverged', self.controller.accepted_unconverged)
         for reason, n in self.controller.fallbacks.items():
             d.set(f'fallback_{reason}', n)
         d.count('steps')

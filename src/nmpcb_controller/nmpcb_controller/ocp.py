@@ -42,6 +42,8 @@ from nmpcb_sim.geometry import polygon_distance
 from nmpcb_sim.vehicle import VehicleParams
 
 FORMULATIONS = ('mdd1', 'mdd2', 'mpc_dcbf')
+# Solution.status of an unconverged solve used because its iterate is feasible.
+FEASIBLE_STATUS = 'feasible_unconverged'
 SOLVERS = ('ipopt_default', 'ipopt', 'ipopt_jit', 'fatrop', 'fatrop_jit')
 
 NX = 6      # stage state: x, y, v, theta of the rear-axle centre, then the previous a, delta
@@ -83,6 +85,9 @@ class MpcParams:
     max_iter: int = field(default=100, metadata={'doc': 'solver iteration limit'})
     tolerance: float = field(default=1e-4, metadata={'doc': 'solver tolerance (tuned solvers)'})
     acceptable_tolerance: float = field(default=1e-3, metadata={'doc': 'solver acceptable tolerance (tuned solvers)'})
+    feasible_tolerance: float = field(default=1e-4, metadata={
+        'doc': 'an unconverged solve whose iterate violates no bound or constraint by more than this is used '
+               '(as feasible, not optimal; the plan checks still apply); 0 = only converged solves'})
     codegen_dir: str = field(default='', metadata={'doc': "cache of compiled OCPs for the *_jit solvers; '' = ~/.cache/nmpcb/codegen"})
     deadline: float = field(default=0.05, metadata={'doc': 'wall-time budget of one solve [s]; a later result is not used'})
     fallback_steps: int = field(default=5, metadata={
@@ -106,8 +111,8 @@ class MpcParams:
                      'acceptable_tolerance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
-        if self.clearance_margin < 0 or self.inclusion_radius < 0 or self.stop_margin < 0:
-            raise ValueError('clearance_margin, inclusion_radius and stop_margin must not be negative')
+        if self.clearance_margin < 0 or self.inclusion_radius < 0 or self.stop_margin < 0 or self.feasible_tolerance < 0:
+            raise ValueError('clearance_margin, inclusion_radius, stop_margin and feasible_tolerance must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
@@ -175,7 +180,7 @@ class _Layout:
 class Solution:
     states: np.ndarray        # (N+1, 4) predicted [x, y, v, theta]
     inputs: np.ndarray        # (N, 2) [a, delta]
-    success: bool
+    success: bool             # converged, or an unconverged iterate within feasible_tolerance
     status: str
     iterations: int
     solve_time: float         # wall seconds of the solver call
@@ -289,6 +294,7 @@ class MpcProblem:
         glay.freeze()
         self.layout, self.glayout = lay, glay
         self._nlp = {'x': ca.vertcat(*w), 'p': params, 'f': cost, 'g': ca.vertcat(*g)}
+        self._constraints = ca.Function('constraints', [self._nlp['x'], params], [self._nlp['g']])
         self.lbw, self.ubw = np.array(lbw, dtype=float), np.array(ubw, dtype=float)
         self.lbg, self.ubg = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
         self._structure = dict(N=N, nx=[NX] * (N + 1), nu=nu_stage, ng=ng_stage)
@@ -391,7 +397,7 @@ class MpcProblem:
         """The NLP's functions compiled to a shared library (gcc -O2), cached on disk by a hash
         of everything that shapes them, so that a restart does not pay the compiler again."""
         runtime_only = {'solver', 'deadline', 'fallback_steps', 'stop_margin', 'stop_check_spacing', 'max_iter', 'tolerance',
-                        'acceptable_tolerance', 'inclusion_radius', 'max_obstacles', 'circle_sides',
+                        'acceptable_tolerance', 'feasible_tolerance', 'inclusion_radius', 'max_obstacles', 'circle_sides',
                         'codegen_dir'}
         shape = {f.name: getattr(self.params, f.name) for f in fields(self.params) if f.name not in runtime_only}
         key = hashlib.sha1(repr((ca.__version__, plugin, self.K, sorted(shape.items()),
@@ -513,12 +519,24 @@ class MpcProblem:
         stats = self._solver.stats()
         w = np.asarray(result['x']).ravel()
         lay = self.layout.index
-        return Solution(states=w[lay['x']][:, :4], inputs=w[lay['u']],
-                        success=bool(stats.get('success', False)),
-                        status=str(stats.get('return_status', 'unknown')),
+        success, status = bool(stats.get('success', False)), str(stats.get('return_status', 'unknown'))
+        if not success and self._feasible(w, p):
+            # fatrop often stops short of its dual tolerance on a point that is feasible to 1e-9
+            # and within 0.01 % of the optimal cost (measured against IPOPT on the same data).
+            success, status = True, f'{FEASIBLE_STATUS} ({status})'
+        return Solution(states=w[lay['x']][:, :4], inputs=w[lay['u']], success=success, status=status,
                         iterations=int(stats.get('iter_count', -1)), solve_time=elapsed, w=w,
                         lam_g=np.asarray(result['lam_g']).ravel(),
                         lam_x=np.asarray(result['lam_x']).ravel(), problem=self)
+
+
+    def _feasible(self, w: np.ndarray, p: np.ndarray) -> bool:
+        tol = self.params.feasible_tolerance
+        if tol <= 0 or not np.all(np.isfinite(w)):
+            return False
+        g = np.asarray(self._constraints(w, p)).ravel()
+        return bool(np.all(np.isfinite(g)) and np.all(g >= self.lbg - tol) and np.all(g <= self.ubg + tol)
+                    and np.all(w >= self.lbw - tol) and np.all(w <= self.ubw + tol))
 
 
 def _shifted(n: int) -> np.ndarray:

@@ -57,7 +57,8 @@ def _closed_loop_job(job: Tuple[str, str, str, int]) -> dict:
     return {'controller': formulation, 'solver': solver, 'scenario': kind, 'seed': seed,
             'outcome': record.outcome, 'success': record.success,
             'step_ms': record.controller_ms, 'planner_ms': record.planner_ms,
-            'iterations': record.iterations, 'failures': record.failures,
+            'solve_ms': record.solve_ms, 'iterations': record.iterations, 'failures': record.failures,
+            'unconverged': record.unconverged,
             'fallbacks': sum(v for k, v in record.fallbacks.items() if k != 'brake'),
             'min_clearance_m': record.min_clearance,
             'collision': record.outcome == 'collision'}
@@ -138,7 +139,9 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: int = 2) -> L
                    'collisions': sum(r['collision'] for r in group),
                    'min_clearance_m': float(min(r['min_clearance_m'] for r in group)),
                    'failures': sum(r['failures'] for r in group),
+                   'unconverged': sum(r['unconverged'] for r in group),
                    'fallbacks': sum(r['fallbacks'] for r in group), 'runs': len(group)}
+            row.update({f'solve_{k}': v for k, v in _stats([ms for r in group for ms in r['solve_ms']]).items()})
             if s == 'ipopt_default':
                 baseline[(f, kind)] = row['median_ms']
             rows.append(row)
@@ -200,11 +203,12 @@ def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[Lis
                 reasons[reason] = reasons.get(reason, 0) + n
         rows.append({'bench': 'controller_compare', 'config': label, 'controller': formulation, 'solver': solver,
                      'planner': planner, 'scenario': 'square', **_stats(steps),
-                     'solve_median_ms': float(np.median(solves)),
+                     **{f'solve_{k}': v for k, v in _stats(solves).items()},
                      'success_rate': float(np.mean([r.success for r in records])),
                      'collisions': sum(r.outcome == 'collision' for r in records),
                      'min_clearance_m': float(min(r.min_clearance for r in records)),
                      'failures': sum(r.failures for r in records), 'fallbacks': reasons,
+                     'unconverged': sum(r.unconverged for r in records),
                      'runs': len(records), 'samples': len(steps)})
         print(f"{label}: median {rows[-1]['median_ms']:.2f} ms, max {rows[-1]['max_ms']:.1f} ms, "
               f"success {rows[-1]['success_rate']:.2f}, failures {rows[-1]['failures']}", file=sys.stderr, flush=True)
@@ -215,13 +219,14 @@ def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[Lis
 
 
 def compare_markdown(rows: List[dict]) -> str:
-    out = ['| configuration | median ms | p95 ms | max ms | solve median ms | × ipopt_default | success | '
-           'collisions | min clearance m | failures (by reason) |', '|---|---|---|---|---|---|---|---|---|---|']
+    out = ['| configuration | step median / p95 / max ms | solve median / p95 / max ms | × ipopt_default | success | '
+           'collisions | min clearance m | failures (by reason) | used unconverged |', '|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         why = ', '.join(f'{k} {v}' for k, v in sorted(r['fallbacks'].items()) if k != 'brake') or '-'
-        out.append(f"| {r['config']} | {r['median_ms']:.2f} | {r['p95_ms']:.2f} | {r['max_ms']:.1f} | "
-                   f"{r['solve_median_ms']:.2f} | {r['speedup_vs_ipopt_default']:.1f} | {r['success_rate']:.2f} | "
-                   f"{r['collisions']} | {r['min_clearance_m']:.2f} | {r['failures']} ({why}) |")
+        out.append(f"| {r['config']} | {r['median_ms']:.2f} / {r['p95_ms']:.2f} / {r['max_ms']:.1f} | "
+                   f"{r['solve_median_ms']:.2f} / {r['solve_p95_ms']:.2f} / {r['solve_max_ms']:.1f} | "
+                   f"{r['speedup_vs_ipopt_default']:.1f} | {r['success_rate']:.2f} | "
+                   f"{r['collisions']} | {r['min_clearance_m']:.2f} | {r['failures']} ({why}) | {r['unconverged']} |")
     return '\n'.join(out)
 
 
