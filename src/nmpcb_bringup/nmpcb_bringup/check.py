@@ -282,11 +282,8 @@ def _json_default(value):
 
 def vehicle_from_config(config_file: Path) -> VehicleParams:
     """The vehicle block (`/**: ros__parameters: vehicle.*`) of a parameter file."""
-    import yaml
-    data = yaml.safe_load(Path(config_file).read_text()) or {}
-    shared = (data.get('/**') or {}).get('ros__parameters') or {}
-    fields = {k.split('.', 1)[1]: v for k, v in shared.items() if k.startswith('vehicle.')}
-    return VehicleParams(**{k: float(v) for k, v in fields.items()})
+    from nmpcb_bringup.graph import config_params
+    return config_params(config_file, VehicleParams, '/**', 'vehicle.')
 
 
 def summary_lines(result: dict) -> Sequence[str]:

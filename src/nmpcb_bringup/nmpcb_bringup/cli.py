@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import os
 import sys
@@ -83,7 +84,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as err:
         print(f'nmpcb bench {args.which}: not available in this install ({err.name} missing)', file=sys.stderr)
         return 2
-    extra = {'minutes': args.minutes} if args.which == 'soak' and args.minutes else {}
+    extra = {name: value for name, value in (('minutes', args.minutes), ('perception', args.perception),
+                                             ('journal', args.journal)) if value}
+    unsupported = [name for name in extra if name not in inspect.signature(module.run_bench).parameters]
+    if unsupported:
+        print(f'nmpcb bench {args.which}: --{unsupported[0]} does not apply to this benchmark', file=sys.stderr)
+        return 2
     rows = module.run_bench(quick=args.quick, **extra)
     _print_rows(rows)
     if hasattr(module, 'markdown'):
@@ -166,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--quick', action='store_true', help='a CI-sized run')
     bench.add_argument('--json', help='write the rows as JSON to this file')
     bench.add_argument('--minutes', type=float, help='soak: how long to run (default 30)')
+    bench.add_argument('--perception', action='store_true',
+                       help='tables: obstacles through simulated scans and the perception core, not known')
+    bench.add_argument('--journal', help='controller, tables: JSONL of finished runs; a rerun with it resumes')
     bench.set_defaults(func=_cmd_bench)
     return parser
 

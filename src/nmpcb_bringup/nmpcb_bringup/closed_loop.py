@@ -2,7 +2,8 @@
 
 Each control step: the planner (any callable `plan(state, goal, obstacles, t) -> TimedReference`)
 gives a time-parametrised reference (every `replan_every` steps), the controller gets the sim's
-true state and the scenario's true obstacles (as in the paper's simulation), and its
+true state and the scenario's true obstacles (as in the paper's simulation) or, with a
+`SimulatedPerception`, the polygons the perception core makes of a simulated scan, and its
 (speed, yaw rate) goes through `Simulator.command`, exactly what cmd_vel would carry.
 
 A loaded computer, made deterministic: `command_delay` seconds pass between the state's
@@ -14,12 +15,16 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Collection, Dict, List
+from typing import Callable, Collection, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from nmpcb_controller.controller import MpcController, sample_reference
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_perception.pipeline import ScanToPolygons
+from nmpcb_perception.scan import LaserScanData
 from nmpcb_planner.dubins import shortest_path, time_parametrize
+from nmpcb_sim.lidar import Lidar, LidarParams
 from nmpcb_sim.scenario import Scenario
 from nmpcb_sim.vehicle import VehicleParams
 from nmpcb_sim.world import CommandRejected, Outcome, SimParams, Simulator
@@ -54,6 +59,26 @@ class DubinsPlanner:
         return TimedReference(times, poses, speeds)
 
 
+class SimulatedPerception:
+    """The obstacles as the car perceives them: each control step, a scan of the simulated LiDAR
+    at the car's true pose goes through the perception core (what the node graph does at the
+    scan rate). Call with the Simulator; returns (polygons, their stable ids)."""
+
+    def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0):
+        self.lidar = Lidar(lidar, np.random.default_rng(seed))
+        self.core = ScanToPolygons(perception)
+
+    def __call__(self, sim: Simulator) -> Tuple[list, list]:
+        x, y, _, theta = sim.state
+        self.core.add_odometry(sim.time, x, y, theta)
+        p = self.lidar.params
+        scan = LaserScanData(stamp=sim.time, frame_id=p.frame_id, angle_min=p.angle_min,
+                             angle_increment=p.angle_increment, range_min=p.range_min, range_max=p.range_max,
+                             ranges=self.lidar.scan(np.array([x, y, theta]), sim.scenario.obstacles))
+        result = self.core.process(scan)
+        return [o.polygon for o in result.obstacles], [o.id for o in result.obstacles]
+
+
 @dataclass
 class RunRecord:
     scenario: str
@@ -78,7 +103,10 @@ class RunRecord:
 
 def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcController,
                     planner: Planner, replan_every: int = 1, sim_params: SimParams = SimParams(),
-                    command_delay: float = 0.0, deadline_trips: Collection[int] = ()) -> RunRecord:
+                    command_delay: float = 0.0, deadline_trips: Collection[int] = (),
+                    perception: Optional[SimulatedPerception] = None) -> RunRecord:
+    """One run to its end. Planner and controller get the scenario's true obstacles, or with
+    `perception` what it perceives each step."""
     if not 0.0 <= command_delay < controller.params.dt:
         raise ValueError('command_delay must lie in [0, dt)')
     sim = Simulator(scenario, vehicle, sim_params)
@@ -93,14 +121,15 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     unconverged_before = controller.accepted_unconverged
     while sim.outcome is Outcome.RUNNING:
         now = sim.time
+        obstacles, ids = perception(sim) if perception else (scenario.obstacles, None)
         if reference is None or step % replan_every == 0:
             start = time.perf_counter()
-            reference = planner(sim.state.copy(), scenario.goal, scenario.obstacles, now)
+            reference = planner(sim.state.copy(), scenario.goal, obstacles, now)
             record.planner_ms.append((time.perf_counter() - start) * 1e3)
         applies = now + command_delay
         ref = sample_reference(reference.times, reference.poses, reference.speeds, applies, steps, dt)
         start = time.perf_counter()
-        out = controller.step(sim.state.copy(), ref, scenario.obstacles, applies, state_time=now,
+        out = controller.step(sim.state.copy(), ref, obstacles, applies, ids=ids, state_time=now,
                               deadline=0.0 if step in deadline_trips else None)
         record.controller_ms.append((time.perf_counter() - start) * 1e3)
         record.solve_ms.append(out.solve_time * 1e3)

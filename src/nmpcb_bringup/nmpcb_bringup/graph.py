@@ -3,7 +3,7 @@ parameters. launch/*.launch.py start the same executables on a full ROS install.
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Dict, List, Optional
 
@@ -48,6 +48,20 @@ def config_path(name_or_path: str) -> Path:
     if candidates[-1].is_file():
         return candidates[-1]
     raise FileNotFoundError(f'no config named {name_or_path!r} (looked in {", ".join(map(str, candidates))})')
+
+
+def config_params(config_file: Path, cls, node: str = '/**', prefix: str = ''):
+    """`cls` (a parameter dataclass) from one node's section of a parameter file: the keys
+    `prefix + field`, defaults for the rest; so that in-process runs use the config's values."""
+    import yaml
+    data = yaml.safe_load(Path(config_file).read_text()) or {}
+    section = (data.get(node) or {}).get('ros__parameters') or {}
+    values = {}
+    for f in fields(cls):
+        if prefix + f.name in section:
+            value = section[prefix + f.name]
+            values[f.name] = float(value) if isinstance(f.default, float) else value
+    return cls(**values)
 
 
 def available(module: str) -> bool:

@@ -26,6 +26,8 @@ from nmpcb_sim.scenario import GeneratorParams, Scenario, generate_line, generat
 from nmpcb_sim.vehicle import VehicleParams
 
 SPLIT_SEED_OFFSETS = {'train': 0, 'test': 10_000_000}
+# Scenario seeds the benchmarks evaluate on: far from both splits, so no run replays a training instance.
+EVALUATION_SEED_BASE = 50_000_000
 
 
 @dataclass(frozen=True)

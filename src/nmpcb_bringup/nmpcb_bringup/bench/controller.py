@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import sys
-import time
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from nmpcb_bringup.bench.jobs import run_jobs
 from nmpcb_bringup.closed_loop import DubinsPlanner, run_closed_loop
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
@@ -84,22 +83,6 @@ def _crowd_job(job: Tuple[str, str, int]) -> dict:
             'min_clearance_m': record.min_clearance}
 
 
-def _init_worker() -> None:
-    os.environ['OMP_NUM_THREADS'] = '1'
-
-
-def _run_jobs(fn, jobs: list, label: str, processes: int) -> list:
-    results = []
-    start = time.monotonic()
-    with multiprocessing.get_context('fork').Pool(processes, initializer=_init_worker) as pool:
-        for i, result in enumerate(pool.imap_unordered(fn, jobs), 1):
-            results.append(result)
-            print(f'\r{label}: {i}/{len(jobs)} runs, {time.monotonic() - start:.0f} s',
-                  end='', file=sys.stderr, flush=True)
-    print(file=sys.stderr)
-    return results
-
-
 def _stats(ms: List[float]) -> dict:
     a = np.asarray(ms, dtype=float)
     if a.size == 0:
@@ -115,13 +98,14 @@ def _warm_caches(configs) -> None:
     _controllers.clear()
 
 
-def run_bench(quick: bool = False, scenarios: int = 20, processes: int = 2) -> List[dict]:
+def run_bench(quick: bool = False, scenarios: int = 20, processes: Optional[int] = None,
+              journal: Optional[str] = None) -> List[dict]:
     configs = QUICK_CONFIGS if quick else FULL_CONFIGS
     seeds = range(1 if quick else scenarios)
     counts = (1, 3, 6) if quick else OBSTACLE_COUNTS
     _warm_caches(configs)
     jobs = [(f, s, kind, seed) for f, s in configs for kind in GENERATORS for seed in seeds]
-    runs = _run_jobs(_closed_loop_job, jobs, 'bench controller: closed loop', processes)
+    runs = run_jobs(jobs, _closed_loop_job, 'bench controller: closed loop', processes, journal)
     rows = []
     baseline: Dict[tuple, float] = {}
     for (f, s) in configs:
@@ -149,7 +133,7 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: int = 2) -> L
         base = baseline.get((row['controller'], row['scenario']))
         row['ratio_to_ipopt_default'] = base / row['median_ms'] if base else float('nan')
     crowd_jobs = [('mdd1', s, n) for s in CROWD_SOLVERS for n in counts]
-    for r in sorted(_run_jobs(_crowd_job, crowd_jobs, 'bench controller: obstacles in range', processes),
+    for r in sorted(run_jobs(crowd_jobs, _crowd_job, 'bench controller: obstacles in range', processes, journal),
                     key=lambda r: (r['solver'], r['obstacles'])):
         rows.append({'bench': 'controller', 'controller': r['controller'], 'solver': r['solver'],
                      'planner': 'dubins', 'scenario': 'crowd', 'obstacles': r['obstacles'],

@@ -1,23 +1,27 @@
 """`nmpcb bench tables`: the paper's Tables I and II, ours beside theirs.
 
 Each planner x controller pair runs in the in-process closed loop on the same seeded square
-and line scenarios at paper scale, with the obstacles known to planner and controller as in the
-paper's simulation. Figures over successful runs, as the paper reports them: planner_ms and
+and line scenarios at paper scale (seeds from EVALUATION_SEED_BASE, never a training instance),
+with the obstacles known to planner and controller as in the paper's simulation, or with
+`perception` as the perception core makes them of simulated scans (sim_paper.yaml's LiDAR and
+perception settings). Figures over successful runs, as the paper reports them: planner_ms and
 controller_ms are per-step means, mean_max_ms is the mean over runs of the largest
 planner + controller time of one step.
 """
 from __future__ import annotations
 
-import multiprocessing
-import os
-import sys
-from typing import Callable, Dict, List, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from nmpcb_bringup.closed_loop import DubinsPlanner, run_closed_loop
+from nmpcb_bringup.bench.jobs import run_jobs
+from nmpcb_bringup.closed_loop import DubinsPlanner, SimulatedPerception, run_closed_loop
+from nmpcb_bringup.graph import config_params, config_path
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_planner.dataset import EVALUATION_SEED_BASE
+from nmpcb_sim.lidar import LidarParams
 from nmpcb_sim.scenario import generate_line, generate_square
 from nmpcb_sim.vehicle import VehicleParams
 
@@ -65,46 +69,34 @@ def planner_available(name: str) -> bool:
 _cache: Dict[tuple, tuple] = {}
 
 
-def _run(job: Tuple[str, str, str, int]) -> dict:
-    planner_name, formulation, kind, seed = job
+def _perception(seed: int) -> SimulatedPerception:
+    """The sim's LiDAR and the perception core as sim_paper.yaml sets them up."""
+    config = config_path('sim_paper')
+    return SimulatedPerception(config_params(config, LidarParams, 'ackermann_sim', 'lidar.'),
+                               config_params(config, PerceptionParams, 'scan_to_polygons'), seed)
+
+
+def _run(job: Tuple[str, str, str, int, bool]) -> dict:
+    planner_name, formulation, kind, seed, perceived = job
     vehicle = VehicleParams()
     key = (planner_name, formulation)
     if key not in _cache:
         _cache[key] = (make_planner(planner_name, vehicle),
                        MpcController(MpcParams(formulation=formulation), vehicle))
     planner, controller = _cache[key]
-    record = run_closed_loop(SCENARIOS[kind](seed), vehicle, controller, planner)
+    record = run_closed_loop(SCENARIOS[kind](EVALUATION_SEED_BASE + seed), vehicle, controller, planner,
+                             perception=_perception(seed) if perceived else None)
     planner_ms = np.asarray(record.planner_ms)
     controller_ms = np.asarray(record.controller_ms)
     steps = min(len(planner_ms), len(controller_ms))
     return {'planner': planner_name, 'controller': formulation, 'scenario': kind, 'seed': seed,
+            'obstacles': 'perceived' if perceived else 'known',
             'outcome': record.outcome, 'success': record.success,
             'planner_ms': float(planner_ms.mean()) if planner_ms.size else 0.0,
             'controller_ms': float(controller_ms.mean()) if controller_ms.size else 0.0,
             'max_step_ms': float((planner_ms[:steps] + controller_ms[:steps]).max()) if steps else 0.0,
             'min_clearance_m': record.min_clearance, 'failures': record.failures,
             'fallbacks': sum(v for k, v in record.fallbacks.items() if k != 'brake')}
-
-
-def _one_thread() -> None:
-    os.environ['OMP_NUM_THREADS'] = '1'
-    try:
-        import torch
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-
-
-def run_jobs(jobs: Sequence[tuple], worker: Callable, label: str) -> List[dict]:
-    """Jobs in parallel over the cores, one thread each, with a progress line on stderr."""
-    results = []
-    with multiprocessing.get_context('fork').Pool(max(1, min(os.cpu_count() or 1, len(jobs))),
-                                                  initializer=_one_thread) as pool:
-        for i, result in enumerate(pool.imap_unordered(worker, jobs), 1):
-            results.append(result)
-            print(f'\r{label}: {i}/{len(jobs)} runs', end='', file=sys.stderr, flush=True)
-    print(file=sys.stderr)
-    return results
 
 
 def summarise(runs: List[dict]) -> dict:
@@ -120,18 +112,22 @@ def summarise(runs: List[dict]) -> dict:
             'runs': len(runs)}
 
 
-def run_bench(quick: bool = False, scenarios: int = 50) -> list:
+def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
+              journal: Optional[str] = None) -> list:
+    """Rows per pair and scenario kind; with `perception` the obstacles reach planner and
+    controller through simulated scans and the perception core instead of being known."""
     count = 3 if quick else scenarios
     pairs = [p for p in (QUICK_PAIRS if quick else PAIRS) if planner_available(p[0])]
-    jobs = [(planner, controller, kind, seed) for planner, controller in pairs
+    jobs = [(planner, controller, kind, seed, perception) for planner, controller in pairs
             for kind in SCENARIOS for seed in range(count)]
-    runs = run_jobs(jobs, _run, 'bench tables')
+    runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal)
     rows = []
     for planner, controller in pairs:
         for kind in SCENARIOS:
             subset = [r for r in runs if (r['planner'], r['controller'], r['scenario']) == (planner, controller, kind)]
             paper = PAPER.get((kind, planner, controller))
-            rows.append({'bench': 'tables', 'planner': planner, 'controller': controller,
+            rows.append({'bench': 'tables', 'obstacles': 'perceived' if perception else 'known',
+                         'planner': planner, 'controller': controller,
                          'solver': MpcParams(formulation=controller).solver, 'scenario': kind,
                          **summarise(subset),
                          'paper_success_rate': paper[0] if paper else None,
@@ -147,8 +143,10 @@ def markdown(rows: List[dict]) -> str:
         ours = '–' if value is None else fmt.format(value)
         return ours if paper is None else f'{ours} ({fmt.format(paper)})'
     out = []
-    for kind, title in (('square', 'Table I: 50 random square scenarios'), ('line', 'Table II: 50 random line scenarios')):
-        out += [f'**{title}** — ours (paper)', '',
+    perceived = any(r.get('obstacles') == 'perceived' for r in rows)
+    how = 'obstacles perceived through simulated scans' if perceived else 'obstacles known'
+    for kind, title in (('square', 'Table I: random square scenarios'), ('line', 'Table II: random line scenarios')):
+        out += [f'**{title}**, {how} — ours (paper)', '',
                 '| planner + controller | success rate | planner | controller | max | collisions | min clearance | fallbacks |',
                 '|---|---|---|---|---|---|---|---|']
         for r in (r for r in rows if r['scenario'] == kind):
