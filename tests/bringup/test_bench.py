@@ -40,7 +40,7 @@ def test_a_journal_cut_short_reruns_only_the_unfinished_jobs(tmp_path):
 
 
 def test_perceived_obstacles_drive_the_same_closed_loop():
-    run = tables._run(('neural_dubins', 'mdd1', 'square', 0, True))
+    run = tables._run(('neural_dubins', 'mdd1', 'square', 0, True, 'sim_paper', 1.0))
     assert run['obstacles'] == 'perceived'
     assert run['outcome'] == 'goal_reached' and run['min_clearance_m'] > 0.3
 

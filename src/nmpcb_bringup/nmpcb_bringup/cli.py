@@ -85,7 +85,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f'nmpcb bench {args.which}: not available in this install ({err.name} missing)', file=sys.stderr)
         return 2
     extra = {name: value for name, value in (('minutes', args.minutes), ('perception', args.perception),
-                                             ('journal', args.journal)) if value}
+                                             ('journal', args.journal), ('config', args.config),
+                                             ('scale', args.scale), ('pairs', args.pairs)) if value}
     unsupported = [name for name in extra if name not in inspect.signature(module.run_bench).parameters]
     if unsupported:
         print(f'nmpcb bench {args.which}: --{unsupported[0]} does not apply to this benchmark', file=sys.stderr)
@@ -175,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--perception', action='store_true',
                        help='tables: obstacles through simulated scans and the perception core, not known')
     bench.add_argument('--journal', help='controller, tables: JSONL of finished runs; a rerun with it resumes')
+    bench.add_argument('--config', help='tables: the car and node settings of this config (default sim_paper)')
+    bench.add_argument('--scale', type=float, help='tables: world scale of the generated scenarios (default 1)')
+    bench.add_argument('--pairs', nargs='+', metavar='PLANNER+CONTROLLER', help='tables: only these pairs')
     bench.set_defaults(func=_cmd_bench)
     return parser
 

@@ -22,6 +22,9 @@ from nmpcb_sim.scenario import make_scenario
 
 SAMPLE_PERIOD_S = 10.0
 STARTUP_S = 30.0
+# Growth is judged from this time on: before it, nodes still build what they keep (the
+# controller's OCP per slot count, the planner's torch caches).
+WARM_UP_S = 300.0
 KINDS = ('square', 'line')
 
 
@@ -80,11 +83,15 @@ def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper') -> List[d
              'collisions': sum(o['outcome'] == 'collision' for o in outcomes),
              'fallbacks': fallbacks, 'crashed': crashed(codes)}]
     for name in (n for n in memory[0] if n != 't_s') if memory else []:
-        series = [m[name] for m in memory if m.get(name) is not None]
-        if series:
+        samples = [(m['t_s'], m[name]) for m in memory if m.get(name) is not None]
+        if samples:
+            series = [mb for _, mb in samples]
+            warm = next((mb for t, mb in samples if t >= WARM_UP_S), series[-1])
             rows.append({'bench': 'soak', 'node': name, 'rss_start_mb': series[0], 'rss_end_mb': series[-1],
-                         'rss_max_mb': max(series), 'rss_growth_mb': series[-1] - series[0],
-                         'samples': len(series)})
+                         'rss_max_mb': max(series), 'rss_after_warm_up_mb': warm,
+                         'rss_growth_after_warm_up_mb': series[-1] - warm,
+                         'samples': len(series), 'rss_series': [[round(t, 1), mb] for t, mb in samples]})
+    rows[0]['outcomes'] = outcomes
     return rows
 
 

@@ -10,6 +10,7 @@ planner + controller time of one step.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -22,7 +23,9 @@ from nmpcb_controller.ocp import MpcParams
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE
 from nmpcb_sim.lidar import LidarParams
-from nmpcb_sim.scenario import generate_line, generate_square
+from nmpcb_planner.planner import PlannerParams
+from nmpcb_sim.scenario import GeneratorParams, generate_line, generate_square
+from nmpcb_sim.world import SimParams
 from nmpcb_sim.vehicle import VehicleParams
 
 SCENARIOS = {'square': generate_square, 'line': generate_line}
@@ -45,13 +48,37 @@ NAMES = {'rda': 'RDA', 'neural_dubins': 'Neural Dubins', 'dubins': 'Dubins (obst
          'mdd1': 'MDD-I', 'mdd2': 'MDD-II', 'mpc_dcbf': 'MPC-DCBF'}
 
 
-def make_planner(name: str, vehicle: VehicleParams) -> Callable:
-    """A reference planner for the closed loop, by its DESIGN.md name."""
+@dataclass(frozen=True)
+class Setup:
+    """The car, its sim, planner and controller settings as one config file gives them."""
+
+    vehicle: VehicleParams
+    sim: SimParams
+    planner: PlannerParams
+    mpc: MpcParams
+    lidar: LidarParams
+    perception: PerceptionParams
+
+    @classmethod
+    def of(cls, config_name: str) -> 'Setup':
+        config = config_path(config_name)
+        return cls(vehicle=config_params(config, VehicleParams, '/**', 'vehicle.'),
+                   sim=config_params(config, SimParams, 'ackermann_sim', 'sim.'),
+                   planner=config_params(config, PlannerParams, 'neural_dubins_planner', 'planner.'),
+                   mpc=config_params(config, MpcParams, 'mpc_controller'),
+                   lidar=config_params(config, LidarParams, 'ackermann_sim', 'lidar.'),
+                   perception=config_params(config, PerceptionParams, 'scan_to_polygons'))
+
+
+def make_planner(name: str, vehicle: VehicleParams, params: PlannerParams = PlannerParams()) -> Callable:
+    """A reference planner for the closed loop, by its DESIGN.md name; the obstacle-unaware
+    Dubins baseline drives at the Neural Dubins planner's reference speed and radius."""
     if name == 'dubins':
-        return DubinsPlanner(vehicle)
+        return DubinsPlanner(vehicle, speed=params.reference_speed, radius_factor=params.radius_factor,
+                             step=params.path_step, decel=params.goal_decel)
     if name == 'neural_dubins':
-        from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
-        return NeuralDubinsPlanner(PlannerParams(), vehicle)
+        from nmpcb_planner.planner import NeuralDubinsPlanner
+        return NeuralDubinsPlanner(params, vehicle)
     if name == 'rda':
         from nmpcb_planner.rda import closed_loop_planner
         return closed_loop_planner(vehicle)
@@ -69,28 +96,25 @@ def planner_available(name: str) -> bool:
 _cache: Dict[tuple, tuple] = {}
 
 
-def _perception(seed: int) -> SimulatedPerception:
-    """The sim's LiDAR and the perception core as sim_paper.yaml sets them up."""
-    config = config_path('sim_paper')
-    return SimulatedPerception(config_params(config, LidarParams, 'ackermann_sim', 'lidar.'),
-                               config_params(config, PerceptionParams, 'scan_to_polygons'), seed)
-
-
-def _run(job: Tuple[str, str, str, int, bool]) -> dict:
-    planner_name, formulation, kind, seed, perceived = job
-    vehicle = VehicleParams()
-    key = (planner_name, formulation)
+def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
+    """One closed-loop run: (planner, controller, scenario kind, seed, perceived?, config,
+    world scale of the scenario generators)."""
+    planner_name, formulation, kind, seed, perceived, config, scale = job
+    setup = Setup.of(config)
+    key = (planner_name, formulation, config)
     if key not in _cache:
-        _cache[key] = (make_planner(planner_name, vehicle),
-                       MpcController(MpcParams(formulation=formulation), vehicle))
+        _cache[key] = (make_planner(planner_name, setup.vehicle, setup.planner),
+                       MpcController(replace(setup.mpc, formulation=formulation), setup.vehicle))
     planner, controller = _cache[key]
-    record = run_closed_loop(SCENARIOS[kind](EVALUATION_SEED_BASE + seed), vehicle, controller, planner,
-                             perception=_perception(seed) if perceived else None)
+    scenario = SCENARIOS[kind](EVALUATION_SEED_BASE + seed, GeneratorParams(scale=scale))
+    perception = SimulatedPerception(setup.lidar, setup.perception, seed) if perceived else None
+    record = run_closed_loop(scenario, setup.vehicle, controller, planner, sim_params=setup.sim,
+                             perception=perception)
     planner_ms = np.asarray(record.planner_ms)
     controller_ms = np.asarray(record.controller_ms)
     steps = min(len(planner_ms), len(controller_ms))
     return {'planner': planner_name, 'controller': formulation, 'scenario': kind, 'seed': seed,
-            'obstacles': 'perceived' if perceived else 'known',
+            'obstacles': 'perceived' if perceived else 'known', 'config': config, 'scale': scale,
             'outcome': record.outcome, 'success': record.success,
             'planner_ms': float(planner_ms.mean()) if planner_ms.size else 0.0,
             'controller_ms': float(controller_ms.mean()) if controller_ms.size else 0.0,
@@ -113,21 +137,29 @@ def summarise(runs: List[dict]) -> dict:
 
 
 def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
-              journal: Optional[str] = None) -> list:
+              journal: Optional[str] = None, config: str = 'sim_paper', scale: float = 1.0,
+              pairs: Optional[List[str]] = None) -> list:
     """Rows per pair and scenario kind; with `perception` the obstacles reach planner and
-    controller through simulated scans and the perception core instead of being known."""
+    controller through simulated scans and the perception core instead of being known; the
+    car and every node's settings from `config`, the scenarios generated at `scale`; `pairs`
+    as 'planner+controller' (default: all that exist, or the quick ones)."""
     count = 3 if quick else scenarios
-    pairs = [p for p in (QUICK_PAIRS if quick else PAIRS) if planner_available(p[0])]
-    jobs = [(planner, controller, kind, seed, perception) for planner, controller in pairs
+    chosen = [tuple(p.split('+')) for p in pairs] if pairs else (QUICK_PAIRS if quick else PAIRS)
+    unknown = [p for p in chosen if p not in PAIRS]
+    if unknown:
+        raise ValueError(f"unknown pair {'+'.join(unknown[0])}; pairs: {', '.join('+'.join(p) for p in PAIRS)}")
+    chosen = [p for p in chosen if planner_available(p[0])]
+    jobs = [(planner, controller, kind, seed, perception, config, scale) for planner, controller in chosen
             for kind in SCENARIOS for seed in range(count)]
     runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal)
+    pairs = chosen
     rows = []
     for planner, controller in pairs:
         for kind in SCENARIOS:
             subset = [r for r in runs if (r['planner'], r['controller'], r['scenario']) == (planner, controller, kind)]
-            paper = PAPER.get((kind, planner, controller))
+            paper = PAPER.get((kind, planner, controller)) if (config, scale) == ('sim_paper', 1.0) else None
             rows.append({'bench': 'tables', 'obstacles': 'perceived' if perception else 'known',
-                         'planner': planner, 'controller': controller,
+                         'config': config, 'scale': scale, 'planner': planner, 'controller': controller,
                          'solver': MpcParams(formulation=controller).solver, 'scenario': kind,
                          **summarise(subset),
                          'paper_success_rate': paper[0] if paper else None,
