@@ -67,11 +67,11 @@ def test_the_node_keeps_publishing_the_last_good_plan_through_failures(node):
     odom = Odometry()
     odom.pose.pose.orientation.w = 1.0
     odom.twist.twist.linear.x = 1.0
-    rda._on_odom(odom)
+    rda.inputs.on_odom(odom)
     rda._on_timer()
     rda.planner.force_failure = True
     for _ in range(3):
-        rda._on_odom(odom)
+        rda.inputs.on_odom(odom)
         rda._on_timer()
     for _ in range(20):
         executor.spin_once(timeout_sec=0.05)

@@ -9,20 +9,18 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass, field
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rclpy.node import Node
-from visualization_msgs.msg import MarkerArray
 
 from nmpcb_controller.controller import ControlOutput, MpcController, sample_reference
 from nmpcb_controller.ocp import MpcParams
-from nmpcb_sim.msgconv import (markers_to_polygons, odometry_state, quaternion_to_yaw, seconds_to_stamp,
-                               stamp_to_seconds, yaw_to_quaternion)
-from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, declare_dataclass,
+from nmpcb_sim.msgconv import quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds, yaw_to_quaternion
+from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, PlanningInputs, declare_dataclass,
                                declare_vehicle, report_unknown_parameters, spin_node)
 
 try:    # ackermann_msgs is not everywhere (not in the PyPI wheels); `drive` only where it is
@@ -84,15 +82,10 @@ class ControllerNode(Node):
         self.diag.set('formulation', self.mpc_params.formulation)
         self.diag.set('solver', self.mpc_params.solver)
 
-        self._odom: Optional[np.ndarray] = None
-        self._odom_time = -np.inf
         self._plan = None
-        self._polygons: List = []
-        self._ids: List = []
-
-        self.create_subscription(Odometry, 'odom', self._on_odom, RELIABLE_QOS)
+        self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
+        self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles)
         self.create_subscription(Path, 'plan', self._on_plan, LATEST_QOS)
-        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, LATEST_QOS)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', LATEST_QOS)
         self.local_plan_pub = self.create_publisher(Path, 'local_plan', RELIABLE_QOS)
@@ -104,14 +97,7 @@ class ControllerNode(Node):
         self.create_timer(self._period / 2 if self.p.step_on_obstacles else self._period, self._on_timer)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
-    def _on_odom(self, msg: Odometry) -> None:
-        state = odometry_state(msg)
-        if not np.all(np.isfinite(state)):
-            self.diag.count('odom_rejected')
-            return
-        self._odom, self._odom_time = state, self._now()
+        return self.inputs.now()
 
     def _on_plan(self, msg: Path) -> None:
         plan = plan_from_path(msg)
@@ -120,12 +106,7 @@ class ControllerNode(Node):
             return
         self._plan = plan
 
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        polygons, rejected = markers_to_polygons(msg)
-        if rejected:
-            self.diag.count('obstacles_rejected', rejected)
-        self._ids = [i for i, _ in polygons]
-        self._polygons = [poly for _, poly in polygons]
+    def _on_obstacles(self) -> None:
         # A set right after a timer step (a late scan) waits for the next one: at most one
         # step per half period, so the rate stays the control rate.
         if self.p.step_on_obstacles and self._now() - self._last_step >= self._period / 2:
@@ -138,22 +119,22 @@ class ControllerNode(Node):
     def _step(self) -> None:
         now = self._now()
         self._last_step = now
-        if self._odom is None or now - self._odom_time > self.p.odom_timeout:
+        if self.inputs.state is None or self.inputs.odom_age() > self.p.odom_timeout:
             self._brake('odom_stale')
             return
         if self._plan is None:
             self._brake('no_plan')
             return
         times, poses, speeds = self._plan
-        state = self._odom
+        state = self.inputs.state
         if np.hypot(*(poses[-1, :2] - state[:2])) <= self.p.goal_tolerance:
             self._brake('at_goal')
             return
         p = self.mpc_params
         applies = now + self.p.command_latency
         reference = sample_reference(times, poses, speeds, applies, p.horizon, p.dt)
-        out = self.controller.step(state, reference, self._polygons, applies, self._ids,
-                                   state_time=self._odom_time)
+        out = self.controller.step(state, reference, self.inputs.polygons, applies, self.inputs.ids,
+                                   state_time=self.inputs.state_time)
         self._publish(out.speed, out.yaw_rate, out.steer, out.accel)
         self._publish_local_plan(out)
         self._report(out)

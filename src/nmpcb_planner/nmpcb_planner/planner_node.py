@@ -9,16 +9,14 @@ from typing import Optional
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from visualization_msgs.msg import MarkerArray
 
 from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, Reference
-from nmpcb_sim.msgconv import (markers_to_polygons, odometry_state, quaternion_to_yaw, seconds_to_stamp,
-                               yaw_to_quaternion)
-from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, declare_dataclass, declare_vehicle,
-                               report_unknown_parameters)
+from nmpcb_sim.msgconv import plan_to_path, seconds_to_stamp, yaw_to_quaternion
+from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, PlanningInputs, declare_dataclass,
+                               declare_vehicle, report_unknown_parameters)
 
 
 class PlannerNode(Node):
@@ -35,75 +33,43 @@ class PlannerNode(Node):
         params = declare_dataclass(self, PlannerParams, 'planner')
         self.core = NeuralDubinsPlanner(params, declare_vehicle(self), use_network)
         report_unknown_parameters(self)
-        self.goal: Optional[np.ndarray] = None
-        if default_goal:
-            self._set_goal(np.asarray(default_goal, dtype=float).reshape(-1), 'parameter goal')
-        self.state: Optional[np.ndarray] = None
-        self.obstacles: list = []
         self._refused_goal: Optional[np.ndarray] = None
-        self._reported_reached = False
+        self._reached_goal: Optional[np.ndarray] = None
         self.diagnostics = Diagnostics(self)
+        self.inputs = PlanningInputs(self, self.diagnostics, self.frame_id)
+        if default_goal:
+            self.inputs.set_goal(np.asarray(default_goal, dtype=float), 'parameter goal')
+        self.inputs.subscribe(goal=True)
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.target_pub = self.create_publisher(PoseStamped, 'plan/target', RELIABLE_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, RELIABLE_QOS)
-        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, LATEST_QOS)
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, RELIABLE_QOS)
         self.create_timer(1.0 / self.rate, self._step)
-
-    # --- inputs ---------------------------------------------------------------------------
-
-    def _set_goal(self, goal: np.ndarray, source: str) -> None:
-        if goal.size != 3 or not np.all(np.isfinite(goal)):
-            self.get_logger().error(f'{source}: a goal is [x, y, theta], finite; got {goal.tolist()}; ignored')
-            return
-        if self.goal is not None and np.array_equal(goal, self.goal):
-            return      # the same goal again (a driver may repeat it)
-        self.goal = goal
-        self._reported_reached = False
-        self.get_logger().info(f'goal from {source}: ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})')
-
-    def _on_goal(self, msg: PoseStamped) -> None:
-        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
-            self.diagnostics.count('rejected_goals')
-            self.get_logger().error(f'goal_pose in frame {msg.header.frame_id!r}, expected {self.frame_id!r}; ignored')
-            return
-        p = msg.pose.position
-        self._set_goal(np.array([p.x, p.y, quaternion_to_yaw(msg.pose.orientation)]), 'goal_pose')
-
-    def _on_odom(self, msg: Odometry) -> None:
-        self.state = odometry_state(msg)
-
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        polygons, rejected = markers_to_polygons(msg)
-        self.obstacles = [polygon for _, polygon in polygons]
-        if rejected:
-            self.diagnostics.count('rejected_markers', rejected)
 
     # --- the step ---------------------------------------------------------------------------
 
     def _step(self) -> None:
-        if self.state is None or self.goal is None or not np.all(np.isfinite(self.state)):
+        state, goal = self.inputs.state, self.inputs.goal
+        if state is None or goal is None:
             return
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self.inputs.now()
         started = time.perf_counter()
         try:
-            reference = self.core.plan(self.state, self.goal, self.obstacles, now)
+            reference = self.core.plan(state, goal, self.inputs.polygons, now)
         except GoalRefused as refused:
-            if self._refused_goal is None or not np.array_equal(self._refused_goal, self.goal):
+            if self._refused_goal is None or not np.array_equal(self._refused_goal, goal):
                 self.get_logger().error(f'goal refused: {refused}')
                 self.diagnostics.count('goals_refused')
-                self._refused_goal = self.goal.copy()
+                self._refused_goal = goal.copy()
             self.diagnostics.status(DiagnosticStatus.WARN, f'goal refused: {refused}')
-            pose = self.state[[0, 1, 3]]
+            pose = state[[0, 1, 3]]
             reference = Reference(np.array([now]), pose[None], np.zeros(1), pose, 'refused')
         self.diagnostics.set('plan_ms', (time.perf_counter() - started) * 1e3)
         self.diagnostics.set('source', reference.source)
         self.diagnostics.count('plans')
         if reference.fallback:
             self.diagnostics.count(f'fallback_{reference.fallback}')
-        if reference.source == 'hold' and not self._reported_reached:
+        if reference.source == 'hold' and not np.array_equal(self._reached_goal, goal):
             self.get_logger().info('goal reached: holding')
-            self._reported_reached = True
+            self._reached_goal = goal.copy()
         if reference.source != 'refused':
             self.diagnostics.status(DiagnosticStatus.OK, reference.source)
         self._publish(reference, now)
@@ -117,10 +83,6 @@ class PlannerNode(Node):
         return msg
 
     def _publish(self, reference: Reference, now: float) -> None:
-        path = Path()
-        path.header.stamp = seconds_to_stamp(now)
-        path.header.frame_id = self.frame_id
-        path.poses = [self._pose(x, y, th, seconds_to_stamp(t))
-                      for (x, y, th), t in zip(reference.poses, reference.times)]
+        path = plan_to_path(reference.times, reference.poses, self.frame_id, seconds_to_stamp(now))
         self.plan_pub.publish(path)
         self.target_pub.publish(self._pose(*reference.target, path.header.stamp))

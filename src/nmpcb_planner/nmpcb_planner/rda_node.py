@@ -6,20 +6,16 @@ with none yet a plan that holds the car where it is; every failure is counted on
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rclpy.node import Node
-from visualization_msgs.msg import MarkerArray
 
 from nmpcb_planner.rda import CONVERGED, RdaParams, RdaPlan, RdaPlanner
-from nmpcb_sim.msgconv import (markers_to_polygons, odometry_state, quaternion_to_yaw, seconds_to_stamp,
-                               yaw_to_quaternion)
-from nmpcb_sim.rosutil import (LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics, declare_dataclass,
-                               declare_vehicle, report_unknown_parameters, spin_node)
+from nmpcb_sim.msgconv import plan_to_path
+from nmpcb_sim.rosutil import (LATEST_QOS, Diagnostics, PlanningInputs, declare_dataclass, declare_vehicle,
+                               report_unknown_parameters, spin_node)
 
 
 @dataclass(frozen=True)
@@ -36,20 +32,6 @@ class RdaNodeParams:
             raise ValueError('goal must be [x, y, theta]')
 
 
-def plan_to_path(times, poses, frame_id: str, stamp) -> Path:
-    """nav_msgs/Path of the topic contract: each pose stamped with its reference time."""
-    msg = Path()
-    msg.header.stamp, msg.header.frame_id = stamp, frame_id
-    for t, (x, y, theta) in zip(times, poses):
-        pose = PoseStamped()
-        pose.header.frame_id = frame_id
-        pose.header.stamp = seconds_to_stamp(float(t))
-        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
-        pose.pose.orientation = yaw_to_quaternion(float(theta))
-        msg.poses.append(pose)
-    return msg
-
-
 class RdaNode(Node):
     def __init__(self, **node_options):
         # node_options (context, parameter_overrides) let a test hold the node in its process.
@@ -60,56 +42,23 @@ class RdaNode(Node):
         report_unknown_parameters(self)
         self.planner = RdaPlanner(self.rda_params, self.vehicle)
         self.diag = Diagnostics(self)
-        self._odom: Optional[np.ndarray] = None
-        self._odom_time = -np.inf
-        self._goal: Optional[np.ndarray] = (np.array(self.p.goal, dtype=float)
-                                      if np.all(np.isfinite(self.p.goal)) else None)
-        self._polygons: List = []
-        self._ids: List = []
-        self.create_subscription(Odometry, 'odom', self._on_odom, RELIABLE_QOS)
-        self.create_subscription(MarkerArray, 'obstacles', self._on_obstacles, LATEST_QOS)
-        # Transient-local to receive a latched goal (the sim's); volatile too, since a
-        # transient-local reader does not match a volatile writer (RViz's goal tool).
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, LATCHED_QOS)
-        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, RELIABLE_QOS)
+        self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
+        if np.all(np.isfinite(self.p.goal)):
+            self.inputs.set_goal(np.array(self.p.goal, dtype=float), 'parameter goal')
+        self.inputs.subscribe(goal=True)
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.create_timer(1.0 / self.p.plan_rate, self._on_timer)
 
-    def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
-    def _on_odom(self, msg: Odometry) -> None:
-        state = odometry_state(msg)
-        if not np.all(np.isfinite(state)):
-            self.diag.count('odom_rejected')
-            return
-        self._odom, self._odom_time = state, self._now()
-
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        polygons, rejected = markers_to_polygons(msg)
-        if rejected:
-            self.diag.count('obstacles_rejected', rejected)
-        self._ids = [i for i, _ in polygons]
-        self._polygons = [poly for _, poly in polygons]
-
-    def _on_goal(self, msg: PoseStamped) -> None:
-        goal = np.array([msg.pose.position.x, msg.pose.position.y, quaternion_to_yaw(msg.pose.orientation)])
-        if not np.all(np.isfinite(goal)):
-            self.diag.count('goal_rejected')
-            return
-        self._goal = goal
-        self.diag.set('goal', np.round(goal, 3).tolist())
-
     def _on_timer(self) -> None:
-        now = self._now()
-        if self._goal is None:
+        inputs = self.inputs
+        if inputs.goal is None:
             self.diag.status(DiagnosticStatus.WARN, 'no goal')
             return
-        if self._odom is None or now - self._odom_time > self.p.odom_timeout:
+        if inputs.state is None or inputs.odom_age() > self.p.odom_timeout:
             self.diag.count('odom_stale')
             self.diag.status(DiagnosticStatus.WARN, 'odom stale')
             return
-        plan = self.planner.plan(self._odom, self._goal, self._polygons, now, self._ids)
+        plan = self.planner.plan(inputs.state, inputs.goal, inputs.polygons, inputs.now(), inputs.ids)
         self.plan_pub.publish(plan_to_path(plan.times, plan.poses, self.p.odom_frame,
                                            self.get_clock().now().to_msg()))
         self._report(plan)

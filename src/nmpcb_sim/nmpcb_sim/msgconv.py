@@ -9,7 +9,8 @@ from typing import List, Sequence, Tuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Quaternion
+from geometry_msgs.msg import Point, PoseStamped, Quaternion
+from nav_msgs.msg import Path
 from visualization_msgs.msg import Marker, MarkerArray
 
 from nmpcb_sim.geometry import ConvexPolygon
@@ -83,3 +84,16 @@ def markers_to_polygons(msg: MarkerArray) -> Tuple[List[Tuple[int, ConvexPolygon
             rejected += 1
     return polygons, rejected
 
+
+def plan_to_path(times, poses, frame_id: str, stamp: Time) -> Path:
+    """nav_msgs/Path of the topic contract: each pose stamped with its reference time."""
+    msg = Path()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    for t, (x, y, theta) in zip(times, poses):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.header.stamp = seconds_to_stamp(float(t))
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        pose.pose.orientation = yaw_to_quaternion(float(theta))
+        msg.poses.append(pose)
+    return msg
