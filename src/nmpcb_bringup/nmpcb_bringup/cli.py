@@ -86,7 +86,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 2
     extra = {name: value for name, value in (('minutes', args.minutes), ('perception', args.perception),
                                              ('journal', args.journal), ('config', args.config),
-                                             ('scale', args.scale), ('pairs', args.pairs)) if value}
+                                             ('scale', args.scale), ('pairs', args.pairs),
+                                             ('scenarios', args.runs)) if value}
     unsupported = [name for name in extra if name not in inspect.signature(module.run_bench).parameters]
     if unsupported:
         print(f'nmpcb bench {args.which}: --{unsupported[0]} does not apply to this benchmark', file=sys.stderr)
@@ -179,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--config', help='tables: the car and node settings of this config (default sim_paper)')
     bench.add_argument('--scale', type=float, help='tables: world scale of the generated scenarios (default 1)')
     bench.add_argument('--pairs', nargs='+', metavar='PLANNER+CONTROLLER', help='tables: only these pairs')
+    bench.add_argument('--runs', type=int, help='controller, tables: scenarios of each kind (default 20, 50)')
     bench.set_defaults(func=_cmd_bench)
     return parser
 
