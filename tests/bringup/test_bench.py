@@ -64,3 +64,12 @@ class _Counted:
         with open(self.path, 'a') as f:
             f.write(f'{job[0]}\n')
         return _square(job)
+
+
+def test_quick_planner_bench_times_eager_and_torchscript_steps(capsys):
+    assert cli.main(['bench', 'planner', '--quick']) == 0
+    out = capsys.readouterr().out
+    for what in ('step', 'step_new_map'):
+        for torchscript in (False, True):
+            assert f'what={what}  torchscript={torchscript}' in out
+    assert 'median_ms=nan' not in out

@@ -24,16 +24,15 @@ from nmpcb_sim.scenario import generate_square
 from nmpcb_sim.vehicle import VehicleParams
 
 
-
 def _fresh(obstacles):
     """Copies of the obstacles, as a new perception message would bring them."""
     return [ConvexPolygon(o.as_polygon(16).vertices) for o in obstacles]
 
 
-def step_times(repeats: int, vehicle: VehicleParams, new_map: bool) -> list:
+def step_times(repeats: int, vehicle: VehicleParams, new_map: bool, torchscript: bool) -> list:
     samples = []
     scenario = generate_square(EVALUATION_SEED_BASE)
-    planner = NeuralDubinsPlanner(PlannerParams(), vehicle)
+    planner = NeuralDubinsPlanner(PlannerParams(torchscript=torchscript), vehicle)
     start, goal = np.asarray(scenario.start), np.asarray(scenario.goal)
     for k in range(repeats):
         # Poses along the start-goal line, heading towards the goal.
@@ -54,9 +53,10 @@ def run_bench(quick: bool = False) -> list:
     torch.set_num_threads(1)
     vehicle = VehicleParams()
     repeats = 200 if quick else 2000
-    return [{'bench': 'planner', 'planner': 'neural_dubins', 'what': what, 'threads': 1,
-             **stats_ms(step_times(repeats, vehicle, new_map)), 'runs': repeats}
-            for what, new_map in (('step', False), ('step_new_map', True))]
+    # Eager and TorchScript interleaved per row pair, so that both see the same machine load.
+    return [{'bench': 'planner', 'planner': 'neural_dubins', 'what': what, 'torchscript': torchscript,
+             'threads': 1, **stats_ms(step_times(repeats, vehicle, new_map, torchscript)), 'runs': repeats}
+            for what, new_map in (('step', False), ('step_new_map', True)) for torchscript in (False, True)]
 
 
 def main(argv=None) -> int:
