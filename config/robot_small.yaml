@@ -182,6 +182,7 @@ mpc_controller:
     fallback_steps: 5                   # steps the previous plan may stand in for a failed solve before the car brakes (as much as checks clear)
     stop_margin: 0.02                   # clearance of the true footprint that the braking part of a certified stop keeps [m]
     stop_check_spacing: 0.02            # travel between checked poses of a stop [m]
+    driver_timeout: 0.2                 # the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last (the car holds it this long, then brakes); 0 = trust the next command to come
 
 # MCAP recording, laid out as `ros2 bag record -s mcap` writes it.
 mcap_recorder:

@@ -5,7 +5,8 @@ import pytest
 
 from nmpcb_bringup.closed_loop import DubinsPlanner, run_closed_loop
 from nmpcb_controller.controller import (MpcController, PackedPolygons, clear_of, footprint_corners,
-                                         predict_state, rollout, sample_reference, stopping_arc)
+                                         last_command_stop, predict_state, rollout, sample_reference,
+                                         stopping_arc)
 from nmpcb_controller.ocp import Cover, MpcParams
 from nmpcb_sim.geometry import Circle, ConvexPolygon, clearance
 from nmpcb_sim.scenario import Scenario
@@ -111,7 +112,8 @@ def test_forced_solver_failure_falls_back_to_the_plan_then_brakes():
     assert second.fallback and controller.fallbacks['brake'] == 0
     third = controller.step(state, _straight_reference(speed=2.0), [], now=0.3)
     assert third.fallback and controller.fallbacks['brake'] == 1
-    assert third.accel == -VEHICLE.max_accel and third.speed == pytest.approx(2.0 - 0.2)
+    # Standstill is the setpoint: the driver brakes at its limit even if no command follows.
+    assert third.accel == -VEHICLE.max_accel and third.speed == 0.0
     assert controller.fallbacks['solver_exception'] == 3
 
 
@@ -133,6 +135,33 @@ def test_late_solves_on_a_loaded_computer_never_end_in_contact(first_late_step):
     assert record.min_clearance > 0.0
     assert record.outcome == 'goal_reached'
     assert record.fallbacks['late'] == 12 and 'no_clear_stop' not in record.fallbacks
+
+
+def test_a_last_command_is_held_for_the_watchdog_then_the_car_brakes_with_its_steering():
+    state = np.array([1.0, 2.0, 3.0, 0.5])
+    assert np.allclose(last_command_stop(VEHICLE, state, 3.0, 0.2, 0.0, 0.1),
+                       stopping_arc(VEHICLE, state, 0.2, 0.1))
+    straight = last_command_stop(VEHICLE, state, 3.0, 0.0, 0.2, 0.1)
+    travel = np.hypot(*(straight[-1, :2] - state[:2]))
+    assert travel == pytest.approx(3.0 * 0.2 + 3.0 ** 2 / (2 * VEHICLE.max_accel), abs=1e-6)
+    assert straight[-1, 2] == pytest.approx(0.0)
+    # Speeding up towards the setpoint within the acceleration limit during the hold.
+    faster = last_command_stop(VEHICLE, state, 3.5, 0.0, 0.2, 0.1)
+    assert np.hypot(*(faster[-1, :2] - state[:2])) > travel
+
+
+def test_a_controller_that_dies_at_any_step_leaves_the_car_to_stop_clear():
+    """The driver's watchdog brakes the car 0.2 s after the last command; whenever that last
+    command came (here during the approach to and the pass of the rock), the car stops without
+    contact."""
+    controller = MpcController(MpcParams(solver='ipopt'), VEHICLE)
+    closest = np.inf
+    for last in range(16, 52, 3):
+        record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, DubinsPlanner(VEHICLE),
+                                 command_delay=0.09, commands_stop_at=last)
+        assert record.outcome in ('running', 'goal_reached'), (last, record.outcome)
+        closest = min(closest, record.min_clearance)
+    assert closest > 0.0
 
 
 def test_every_used_solve_leaves_a_certified_stop_clear_of_the_obstacles():
@@ -238,7 +267,7 @@ def test_nan_input_brakes_and_is_counted(bad):
     out = controller.step(state, reference, [], now=0.0)
     assert out.fallback and out.reason == 'nan_input'
     assert np.isfinite([out.speed, out.yaw_rate, out.accel, out.steer]).all()
-    assert out.speed == pytest.approx(1.5 - VEHICLE.max_accel * 0.1)
+    assert out.speed == 0.0 and out.accel == -VEHICLE.max_accel
     assert controller.fallbacks['nan_input'] == 1
 
 

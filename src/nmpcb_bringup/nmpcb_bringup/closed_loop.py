@@ -104,9 +104,12 @@ class RunRecord:
 def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcController,
                     planner: Planner, replan_every: int = 1, sim_params: SimParams = SimParams(),
                     command_delay: float = 0.0, deadline_trips: Collection[int] = (),
-                    perception: Optional[SimulatedPerception] = None) -> RunRecord:
+                    perception: Optional[SimulatedPerception] = None,
+                    commands_stop_at: Optional[int] = None) -> RunRecord:
     """One run to its end. Planner and controller get the scenario's true obstacles, or with
-    `perception` what it perceives each step."""
+    `perception` what it perceives each step. From step `commands_stop_at` on no command is
+    sent (a crashed controller): the sim's watchdog brakes the car, and the run ends when it
+    stands still (outcome `running`) or at an end state."""
     if not 0.0 <= command_delay < controller.params.dt:
         raise ValueError('command_delay must lie in [0, dt)')
     sim = Simulator(scenario, vehicle, sim_params)
@@ -120,6 +123,12 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     fallbacks_before = Counter(controller.fallbacks)
     unconverged_before = controller.accepted_unconverged
     while sim.outcome is Outcome.RUNNING:
+        if commands_stop_at is not None and step >= commands_stop_at:
+            sim.step(dt)
+            trajectory.append(sim.state.copy())
+            if abs(sim.state[2]) < 1e-6:
+                break
+            continue
         now = sim.time
         obstacles, ids = perception(sim) if perception else (scenario.obstacles, None)
         if reference is None or step % replan_every == 0:

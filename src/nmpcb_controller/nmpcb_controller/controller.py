@@ -136,6 +136,26 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
     return np.array([x, y, v, theta])
 
 
+def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, steer: float, hold: float,
+                      spacing: float) -> np.ndarray:
+    """States (T, 4) of the car if the command (speed, steer) is the last it gets: it tracks the
+    speed within the acceleration limit for `hold` seconds (the driver's watchdog), then brakes
+    fully with the steering held, to standstill."""
+    x, y, v, theta = (float(c) for c in state[:4])
+    states = []
+    for _ in range(max(1, math.ceil(hold / PREDICTION_STEP)) if hold > 0 else 0):
+        h = min(PREDICTION_STEP, hold)
+        dv = float(np.clip(speed - v, -vehicle.max_accel * h, vehicle.max_accel * h))
+        mean_v = v + dv / 2
+        x, y = x + mean_v * math.cos(theta) * h, y + mean_v * math.sin(theta) * h
+        theta += mean_v * math.tan(steer) / vehicle.wheelbase * h
+        v += dv
+        states.append((x, y, v, theta))
+    held = np.array(states).reshape(-1, 4)
+    end = held[-1] if len(held) else np.asarray(state[:4], dtype=float)
+    return np.vstack([held, stopping_arc(vehicle, end, steer, spacing)])
+
+
 @dataclass(frozen=True)
 class CertifiedStop:
     """A way to standstill checked against the true footprint: from `start`, the plan's `inputs`
@@ -339,6 +359,8 @@ class MpcController:
         stop = None if reason else self._certify(sol, checked, now)
         if stop is None and not reason:
             reason = 'no_safe_stop'
+        if not reason and not self._survives_as_last(state, sol.inputs[0], checked):
+            reason = 'unsafe_if_last'
         if sol.success and reason != 'nan_solution':
             # A converged solve seeds the next one even when it is not used (late, or unsafe to
             # drive): else, after a few lost solves, every solve starts cold, takes longer, and
@@ -398,6 +420,20 @@ class MpcController:
                 return CertifiedStop(now, sol.inputs[:j].copy(), steer)
         return None
 
+    def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray) -> bool:
+        """Whether the command of input u leaves a clear stop even if no command follows it."""
+        p, veh = self.params, self.vehicle
+        speed, steer = self._setpoint(u, state)
+        stop = last_command_stop(veh, state, speed, steer, p.driver_timeout, p.stop_check_spacing)
+        return clear_of(veh, stop, self._packed, checked, p.stop_margin)
+
+    def _setpoint(self, u: np.ndarray, state: np.ndarray) -> Tuple[float, float]:
+        """(speed, steer) that cmd_vel carries for input u = [a, delta] from `state`."""
+        veh, dt = self.vehicle, self.params.dt
+        accel = float(np.clip(u[0], -veh.max_accel, veh.max_accel))
+        return (float(np.clip(state[2] + accel * dt, veh.min_speed, veh.max_speed)),
+                float(np.clip(u[1], -veh.max_steer, veh.max_steer)))
+
     def _fallback(self, state, now, reason, checked: np.ndarray, allow_plan=True, status='',
                   solve_time=0.0, iterations=0, obstacles=0) -> ControlOutput:
         """The certified stop from the state the car is in: the rest of its plan part if that
@@ -413,7 +449,8 @@ class MpcController:
                 horizon = rollout(veh, state, rest, p.horizon, stop.steer_hold, p.dt)
                 tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing)
                 if (clear_of(veh, horizon[1:len(rest) + 1], self._packed, checked)
-                        and clear_of(veh, tail, self._packed, checked, p.stop_margin)):
+                        and clear_of(veh, tail, self._packed, checked, p.stop_margin)
+                        and self._survives_as_last(state, rest[0], checked)):
                     return self._command(rest[0], state, horizon, status or reason, solve_time,
                                          iterations, reason, obstacles, now)
         self.fallbacks['brake'] += 1
@@ -429,15 +466,16 @@ class MpcController:
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)
         return self._command(np.array([accel, steer]), state, horizon, status or reason, solve_time,
-                             iterations, reason, obstacles, now)
+                             iterations, reason, obstacles, now, braking=True)
 
-    def _command(self, u, state, horizon, status, solve_time, iterations, reason, obstacles, now) -> ControlOutput:
-        veh, dt = self.vehicle, self.params.dt
+    def _command(self, u, state, horizon, status, solve_time, iterations, reason, obstacles, now,
+                 braking: bool = False) -> ControlOutput:
+        veh = self.vehicle
         accel = float(np.clip(u[0], -veh.max_accel, veh.max_accel))
-        steer = float(np.clip(u[1], -veh.max_steer, veh.max_steer))
-        speed = float(np.clip(state[2] + accel * dt, veh.min_speed, veh.max_speed))
-        # The braking branch stops exactly: no creeping past zero.
-        if reason and abs(speed) < 1e-9:
+        speed, steer = self._setpoint(u, state)
+        if braking:
+            # Standstill as the setpoint: the driver brakes at its limit, and keeps braking to a
+            # stop even if this is the last command it gets.
             speed = 0.0
         self._previous_input = np.array([accel, steer])
         self._commands.append((now, speed, steer))

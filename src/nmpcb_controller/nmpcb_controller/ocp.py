@@ -95,6 +95,9 @@ class MpcParams:
     stop_margin: float = field(default=0.1, metadata={
         'doc': 'clearance of the true footprint that the braking part of a certified stop keeps [m]'})
     stop_check_spacing: float = field(default=0.1, metadata={'doc': 'travel between checked poses of a stop [m]'})
+    driver_timeout: float = field(default=0.2, metadata={
+        'doc': "the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last "
+               "(the car holds it this long, then brakes); 0 = trust the next command to come"})
 
     def __post_init__(self):
         if self.formulation not in FORMULATIONS:
@@ -111,8 +114,10 @@ class MpcParams:
                      'acceptable_tolerance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
-        if self.clearance_margin < 0 or self.inclusion_radius < 0 or self.stop_margin < 0 or self.feasible_tolerance < 0:
-            raise ValueError('clearance_margin, inclusion_radius, stop_margin and feasible_tolerance must not be negative')
+        if min(self.clearance_margin, self.inclusion_radius, self.stop_margin, self.feasible_tolerance,
+               self.driver_timeout) < 0:
+            raise ValueError('clearance_margin, inclusion_radius, stop_margin, feasible_tolerance and driver_timeout '
+                             'must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
@@ -396,7 +401,8 @@ class MpcProblem:
     def _compiled(self, plugin: str, opts: dict) -> str:
         """The NLP's functions compiled to a shared library (gcc -O2), cached on disk by a hash
         of everything that shapes them, so that a restart does not pay the compiler again."""
-        runtime_only = {'solver', 'deadline', 'fallback_steps', 'stop_margin', 'stop_check_spacing', 'max_iter', 'tolerance',
+        runtime_only = {'solver', 'deadline', 'fallback_steps', 'stop_margin', 'stop_check_spacing', 'driver_timeout',
+                        'max_iter', 'tolerance',
                         'acceptable_tolerance', 'feasible_tolerance', 'inclusion_radius', 'max_obstacles', 'circle_sides',
                         'codegen_dir'}
         shape = {f.name: getattr(self.params, f.name) for f in fields(self.params) if f.name not in runtime_only}
