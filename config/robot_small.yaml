@@ -73,6 +73,7 @@ neural_dubins_planner:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
     goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    odom_jump_tolerance: 0.3       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: ''         # model checkpoint (.pt); '' = the model shipped in the package
     planner.reference_speed: 0.8   # m/s, cruise speed of the reference
     planner.goal_decel: 0.5        # m/s^2, deceleration of the reference into the goal
@@ -90,6 +91,7 @@ dubins_planner:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
     goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    odom_jump_tolerance: 0.3       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: ''         # unused by the obstacle-unaware baseline
     planner.reference_speed: 0.8   # m/s, cruise speed of the reference
     planner.goal_decel: 0.5        # m/s^2, deceleration of the reference into the goal

@@ -116,3 +116,21 @@ def test_shipped_model_scales_to_the_small_car():
     big_targets, small_targets = np.array(big.targets), np.array(small.targets)
     assert np.allclose(small_targets[:, :2] * 10.0, big_targets[:, :2], atol=0.05)
     assert np.allclose(small_targets[:, 2], big_targets[:, 2], atol=1e-3)
+
+
+def test_a_planner_reused_for_another_run_with_the_same_goal_plans_as_a_fresh_one():
+    """Every line scenario ends at the same goal: a run must not go on with the last one's episode."""
+    from nmpcb_bringup.closed_loop import run_closed_loop
+    from nmpcb_controller.controller import MpcController
+    from nmpcb_controller.ocp import MpcParams
+    from nmpcb_sim.scenario import generate_line
+    vehicle = VehicleParams()
+    first, second = generate_line(3), generate_line(10)
+    assert np.array_equal(first.goal, second.goal)
+    controller = MpcController(MpcParams(solver='ipopt', deadline=10.0), vehicle)
+    reused = NeuralDubinsPlanner(PlannerParams(), vehicle)
+    run_closed_loop(first, vehicle, controller, reused)
+    again = run_closed_loop(second, vehicle, controller, reused)
+    fresh = run_closed_loop(second, vehicle, controller, NeuralDubinsPlanner(PlannerParams(), vehicle))
+    assert again.outcome == fresh.outcome
+    assert np.allclose(again.trajectory, fresh.trajectory)

@@ -78,3 +78,33 @@ def test_goal_inside_an_obstacle_is_refused(tmp_path):
         assert refused is not None
         held = graph.wait_for('plan', Path, timeout=5)
         assert len(held.poses) == 1             # refused: the car is held where it is
+
+
+def test_an_odometry_jump_starts_a_new_episode_from_where_the_car_now_is():
+    """A sim loading a new scenario with the same goal (every line scenario's) teleports the car:
+    the planner must plan from the new pose, not go on with the old episode."""
+    with Graph() as graph:
+        graph.start('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node',
+                    params={'goal': [40.0, 0.0, 0.0]})
+        odom_pub = graph.publisher('odom', Odometry)
+
+        def odom_at(x, y):
+            msg = Odometry()
+            msg.header.frame_id, msg.child_frame_id = 'odom', 'base_link'
+            msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+            msg.pose.pose.orientation = yaw_to_quaternion(0.0)
+            return msg
+
+        def plan_from(x, y):
+            for _ in range(50):
+                odom_pub.publish(odom_at(x, y))
+                try:
+                    return graph.wait_for('plan', Path, lambda m: len(m.poses) > 1 and np.hypot(
+                        m.poses[0].pose.position.x - x, m.poses[0].pose.position.y - y) < 0.5, timeout=0.2)
+                except AssertionError:
+                    continue
+            raise AssertionError(f'no plan from ({x}, {y})')
+
+        plan_from(0.0, 0.0)
+        plan_from(5.0, 10.0)
+        graph.wait_for('diagnostics', DiagnosticArray, lambda m: _diagnostic(m, 'odom_jumps') == '1', timeout=5)

@@ -114,6 +114,10 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         raise ValueError('command_delay must lie in [0, dt)')
     sim = Simulator(scenario, vehicle, sim_params)
     controller.reset()
+    # A planner with episode state starts afresh: scenarios may share a goal (every line
+    # scenario ends at the same point), which alone would not start a new episode.
+    if hasattr(planner, 'reset'):
+        planner.reset()
     dt = controller.params.dt
     steps = controller.params.horizon
     record = RunRecord(scenario=scenario.name, outcome=sim.outcome.value, time=0.0)

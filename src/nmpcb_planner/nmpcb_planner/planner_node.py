@@ -28,15 +28,21 @@ class PlannerNode(Node):
             description='frame of odom, goal_pose, obstacles and plan')).value
         default_goal = self.declare_parameter('goal', [], ParameterDescriptor(
             dynamic_typing=True, description='[x, y, theta] used until a goal_pose arrives; [] = none')).value
+        jump = self.declare_parameter('odom_jump_tolerance', 1.0, ParameterDescriptor(
+            description='odometry moving farther than the car can drive plus this between two messages is a '
+                        'jump (a reset, a new scenario): the planner starts a new episode [m]')).value
         if not self.rate > 0:
             raise ValueError(f'rate must be positive, got {self.rate}')
+        if not jump > 0:
+            raise ValueError(f'odom_jump_tolerance must be positive, got {jump}')
         params = declare_dataclass(self, PlannerParams, 'planner')
-        self.core = NeuralDubinsPlanner(params, declare_vehicle(self), use_network)
+        vehicle = declare_vehicle(self)
+        self.core = NeuralDubinsPlanner(params, vehicle, use_network)
         report_unknown_parameters(self)
         self._refused_goal: Optional[np.ndarray] = None
         self._reached_goal: Optional[np.ndarray] = None
         self.diagnostics = Diagnostics(self)
-        self.inputs = PlanningInputs(self, self.diagnostics, self.frame_id)
+        self.inputs = PlanningInputs(self, self.diagnostics, self.frame_id, vehicle.max_speed, jump)
         if default_goal:
             self.inputs.set_goal(np.asarray(default_goal, dtype=float), 'parameter goal')
         self.inputs.subscribe(goal=True)
@@ -50,6 +56,12 @@ class PlannerNode(Node):
         state, goal = self.inputs.state, self.inputs.goal
         if state is None or goal is None:
             return
+        if self.inputs.jumped:
+            # The episode (its scene frame, the path so far) belongs to where the car was.
+            self.inputs.jumped = False
+            self.core.reset()
+            self._reached_goal = None
+            self.get_logger().info('odometry jumped: planning to the goal afresh')
         now = self.inputs.now()
         started = time.perf_counter()
         try:

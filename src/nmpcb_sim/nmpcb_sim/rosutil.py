@@ -132,8 +132,14 @@ class PlanningInputs:
     A message that cannot be used changes nothing and is counted on `diagnostics`
     (`odom_rejected`, `obstacles_rejected`, `goal_rejected`; a goal's reason is logged too)."""
 
-    def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str):
+    def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str, max_speed: float = math.inf,
+                 jump_tolerance: float = math.inf):
         self._node, self._diag, self.frame_id = node, diagnostics, frame_id
+        # A move between two odometry messages beyond what the car can drive (+ tolerance) is
+        # a jump (an odometry reset, a sim that loads a new scenario): counted, and `jumped`
+        # set for the node to start afresh.
+        self._max_speed, self._jump_tolerance = max_speed, jump_tolerance
+        self.jumped = False
         self._after_obstacles: Optional[Callable[[], None]] = None
         self.state: Optional[np.ndarray] = None
         self.state_time = -math.inf
@@ -160,7 +166,13 @@ class PlanningInputs:
         if not np.all(np.isfinite(state)):
             self._diag.count('odom_rejected')
             return
-        self.state, self.state_time = state, self.now()
+        now = self.now()
+        if self.state is not None and math.isfinite(self._jump_tolerance):
+            moved = float(np.hypot(*(state[:2] - self.state[:2])))
+            if moved > self._max_speed * max(now - self.state_time, 0.0) + self._jump_tolerance:
+                self._diag.count('odom_jumps')
+                self.jumped = True
+        self.state, self.state_time = state, now
 
     def odom_age(self) -> float:
         return self.now() - self.state_time
