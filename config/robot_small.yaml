@@ -111,6 +111,7 @@ rda_planner:
     odom_timeout: 0.5                   # s; older odometry -> no new plan
     goal: [.nan, .nan, .nan]            # [x, y, theta] in odom; NaN = wait for goal_pose
     odom_frame: odom                    # frame of plan, goal and obstacles
+    odom_jump_tolerance: 0.3            # m; odometry moving farther than the car can drive plus this is a jump: the planner starts afresh
     horizon: 10                         # receding horizon, steps
     dt: 0.1                             # step of the model and of the plan [s]
     cruise_speed: 0.8                   # speed of the Dubins reference [m/s]

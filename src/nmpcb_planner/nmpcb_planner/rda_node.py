@@ -24,10 +24,12 @@ class RdaNodeParams:
     odom_timeout: float = field(default=0.5, metadata={'doc': 's; older odometry -> no new plan'})
     goal: tuple = field(default=(float('nan'),) * 3, metadata={'doc': '[x, y, theta] in odom; NaN = wait for goal_pose'})
     odom_frame: str = field(default='odom', metadata={'doc': 'frame of plan, goal and obstacles'})
+    odom_jump_tolerance: float = field(default=1.0, metadata={
+        'doc': 'm; odometry moving farther than the car can drive plus this is a jump: the planner starts afresh'})
 
     def __post_init__(self):
-        if not (self.plan_rate > 0 and self.odom_timeout > 0):
-            raise ValueError('plan_rate and odom_timeout must be positive')
+        if not (self.plan_rate > 0 and self.odom_timeout > 0 and self.odom_jump_tolerance > 0):
+            raise ValueError('plan_rate, odom_timeout and odom_jump_tolerance must be positive')
         if len(self.goal) != 3:
             raise ValueError('goal must be [x, y, theta]')
 
@@ -42,7 +44,8 @@ class RdaNode(Node):
         report_unknown_parameters(self)
         self.planner = RdaPlanner(self.rda_params, self.vehicle)
         self.diag = Diagnostics(self)
-        self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
+        self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame, self.vehicle.max_speed,
+                                     self.p.odom_jump_tolerance)
         if np.all(np.isfinite(self.p.goal)):
             self.inputs.set_goal(np.array(self.p.goal, dtype=float), 'parameter goal')
         self.inputs.subscribe(goal=True)
@@ -58,6 +61,9 @@ class RdaNode(Node):
             self.diag.count('odom_stale')
             self.diag.status(DiagnosticStatus.WARN, 'odom stale')
             return
+        if inputs.jumped:
+            inputs.jumped = False
+            self.planner.reset()      # the last good plan and the duals belong to where the car was
         plan = self.planner.plan(inputs.state, inputs.goal, inputs.polygons, inputs.now(), inputs.ids)
         self.plan_pub.publish(plan_to_path(plan.times, plan.poses, self.p.odom_frame,
                                            self.get_clock().now().to_msg()))
