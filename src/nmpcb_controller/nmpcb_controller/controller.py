@@ -82,18 +82,25 @@ def clear_of(vehicle: VehicleParams, states: np.ndarray, packed: 'PackedPolygons
     return not packed.touches(footprint_corners(vehicle, np.asarray(states)), subset, margin).any()
 
 
+def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray):
+    """(x, y, theta) after signed travel s of the rear axle with the steering held: a circular
+    arc (a line for zero steering), in closed form."""
+    x, y, _, theta = (float(c) for c in state[:4])
+    half = s * math.tan(steer) / wheelbase / 2               # half the heading change
+    chord = s * np.sinc(half / np.pi)                        # 2 sin(half) / curvature, stable at 0
+    return x + chord * np.cos(theta + half), y + chord * np.sin(theta + half), theta + 2 * half
+
+
 def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float) -> np.ndarray:
     """States (T, 4) of a stop at full braking with the steering held, from `state` (excluded) to
     standstill, every `spacing` metres of travel. Closed form: with the steering held the
     bicycle's rear axle runs on a circle (a line for zero steering), whatever the speed."""
-    x, y, v, theta = (float(c) for c in state[:4])
+    v = float(state[2])
     distance = v * v / (2 * vehicle.max_accel)
     s = math.copysign(1.0, v) * np.linspace(0.0, distance, max(1, math.ceil(distance / spacing)) + 1)[1:]
-    half = s * math.tan(steer) / vehicle.wheelbase / 2       # half the heading change
-    chord = s * np.sinc(half / np.pi)                        # 2 sin(half) / curvature, stable at 0
     speed = math.copysign(1.0, v) * np.sqrt(np.maximum(v * v - 2 * vehicle.max_accel * np.abs(s), 0.0))
-    return np.column_stack([x + chord * np.cos(theta + half), y + chord * np.sin(theta + half), speed,
-                            theta + 2 * half])
+    x, y, theta = _along_arc(state, steer, vehicle.wheelbase, s)
+    return np.column_stack([x, y, speed, theta])
 
 
 def braking_input(vehicle: VehicleParams, speed: float, dt: float) -> float:
@@ -141,17 +148,16 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
     """States (T, 4) of the car if the command (speed, steer) is the last it gets: it tracks the
     speed within the acceleration limit for `hold` seconds (the driver's watchdog), then brakes
     fully with the steering held, to standstill."""
-    x, y, v, theta = (float(c) for c in state[:4])
-    states = []
-    for _ in range(max(1, math.ceil(hold / PREDICTION_STEP)) if hold > 0 else 0):
-        h = min(PREDICTION_STEP, hold)
-        dv = float(np.clip(speed - v, -vehicle.max_accel * h, vehicle.max_accel * h))
-        mean_v = v + dv / 2
-        x, y = x + mean_v * math.cos(theta) * h, y + mean_v * math.sin(theta) * h
-        theta += mean_v * math.tan(steer) / vehicle.wheelbase * h
-        v += dv
-        states.append((x, y, v, theta))
-    held = np.array(states).reshape(-1, 4)
+    v0 = float(state[2])
+    accel = math.copysign(vehicle.max_accel, speed - v0)
+    reached = min(hold, abs(speed - v0) / vehicle.max_accel)          # s until the speed is tracked
+    v_end = v0 + accel * reached
+    top = max(abs(v0), abs(v_end))
+    t = np.linspace(0.0, hold, max(1, math.ceil(top * hold / spacing)) + 1)[1:] if hold > 0 else np.zeros(0)
+    ramp = np.minimum(t, reached)
+    s = v0 * ramp + accel * ramp ** 2 / 2 + v_end * (t - ramp)
+    x, y, theta = _along_arc(state, steer, vehicle.wheelbase, s)
+    held = np.column_stack([x, y, v0 + accel * ramp, theta])
     end = held[-1] if len(held) else np.asarray(state[:4], dtype=float)
     return np.vstack([held, stopping_arc(vehicle, end, steer, spacing)])
 
