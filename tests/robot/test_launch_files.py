@@ -184,7 +184,16 @@ def test_planner_argument_picks_the_planner_node(fake_launch, planner):
 @pytest.mark.parametrize('formulation', ['mdd1', 'mdd2', 'mpc_dcbf'])
 def test_controller_argument_becomes_the_formulation_parameter(fake_launch, formulation):
     controller = by_name(launched('sim.launch.py', controller=formulation))['mpc_controller']
-    assert per_run_parameters(controller)['formulation'] == formulation
+    per_run = per_run_parameters(controller)
+    assert per_run['formulation'] == formulation
+    # The config's parameters with the run's on top make a controller that starts (MPC-DCBF
+    # cannot run on the config's fatrop).
+    from dataclasses import fields, replace
+    from nmpcb_bringup.graph import config_params, config_path
+    from nmpcb_controller.ocp import MpcParams
+    names = {f.name for f in fields(MpcParams)}
+    replace(config_params(config_path('sim_paper'), MpcParams, 'mpc_controller'),
+            **{k: v for k, v in per_run.items() if k in names})
 
 
 def test_controller_choices_are_the_formulations_of_the_controller_and_the_cli(fake_launch):

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from nmpcb_bringup.launcher import NodeSpec
+from nmpcb_controller.ocp import formulation_overrides
 
 SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[3] / 'config'
 
@@ -92,7 +93,7 @@ def build_graph(choice: GraphChoice, with_sim: bool) -> List[NodeSpec]:
         specs.append(NodeSpec(PERCEPTION, MODULES[PERCEPTION], choice.config))
     planner_name, planner_module = PLANNERS[choice.planner]
     specs.append(NodeSpec(planner_name, planner_module, choice.config))
-    specs.append(NodeSpec(CONTROLLER, MODULES[CONTROLLER], choice.config, {'formulation': choice.controller}))
+    specs.append(NodeSpec(CONTROLLER, MODULES[CONTROLLER], choice.config, formulation_overrides(choice.controller)))
     if choice.record_dir is not None:
         specs.append(NodeSpec(RECORDER, MODULES[RECORDER], choice.config, {'output': str(choice.record_dir)}))
     return [s for s in specs if available(s.module)]

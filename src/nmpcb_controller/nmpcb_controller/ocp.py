@@ -124,6 +124,12 @@ class MpcParams:
                              'fallback_steps >= 0, circle_sides >= 3')
 
 
+def formulation_overrides(formulation: str) -> dict:
+    """The parameters a formulation needs beside `formulation` itself: MPC-DCBF couples
+    consecutive stages, which fatrop cannot take, so it runs with IPOPT as the paper ran it."""
+    return {'formulation': formulation, **({'solver': 'ipopt_default'} if formulation == 'mpc_dcbf' else {})}
+
+
 def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
     """How far obstacles matter to the car now: what the horizon can reach at top speed, plus
     the braking distance (an obstacle must be seen before the car is committed to it), plus the

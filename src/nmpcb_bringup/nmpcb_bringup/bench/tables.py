@@ -19,7 +19,7 @@ from nmpcb_bringup.bench.jobs import run_jobs
 from nmpcb_bringup.closed_loop import DubinsPlanner, SimulatedPerception, run_closed_loop
 from nmpcb_bringup.graph import config_params, config_path
 from nmpcb_controller.controller import MpcController
-from nmpcb_controller.ocp import MpcParams
+from nmpcb_controller.ocp import MpcParams, formulation_overrides
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE
 from nmpcb_sim.lidar import LidarParams
@@ -104,7 +104,7 @@ def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
     key = (planner_name, formulation, config)
     if key not in _cache:
         _cache[key] = (make_planner(planner_name, setup.vehicle, setup.planner),
-                       MpcController(replace(setup.mpc, formulation=formulation), setup.vehicle))
+                       MpcController(replace(setup.mpc, **formulation_overrides(formulation)), setup.vehicle))
     planner, controller = _cache[key]
     scenario = SCENARIOS[kind](EVALUATION_SEED_BASE + seed, GeneratorParams(scale=scale))
     perception = SimulatedPerception(setup.lidar, setup.perception, seed) if perceived else None
@@ -160,7 +160,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
             paper = PAPER.get((kind, planner, controller)) if (config, scale) == ('sim_paper', 1.0) else None
             rows.append({'bench': 'tables', 'obstacles': 'perceived' if perception else 'known',
                          'config': config, 'scale': scale, 'planner': planner, 'controller': controller,
-                         'solver': MpcParams(formulation=controller).solver, 'scenario': kind,
+                         'solver': replace(Setup.of(config).mpc, **formulation_overrides(controller)).solver,
+                         'scenario': kind,
                          **summarise(subset),
                          'paper_success_rate': paper[0] if paper else None,
                          'paper_planner_ms': paper[1] if paper else None,
