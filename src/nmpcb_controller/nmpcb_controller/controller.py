@@ -322,8 +322,8 @@ class MpcController:
         reference[:, 3] = state[3] + np.unwrap(wrap_angle(reference[:, 3] - state[3]))
 
         guess = self._guess(state, reference, now)
-        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids), ids,
-                                         ahead=self.cover.centres(guess))
+        ahead = self.cover.centres(guess)                               # (N+1, D, 2)
+        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids), ids, ahead=ahead)
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
@@ -335,7 +335,7 @@ class MpcController:
         slot_source = np.full(K, -1)
         facet_source = np.full((K, S), -1)
         facets_now = []
-        look = self.cover.centres(guess[1:p.cbf_horizon + 1]).reshape(-1, 2)
+        look = ahead[1:p.cbf_horizon + 1].reshape(-1, 2)
         for s, (_, key, poly, _) in enumerate(ordered):
             facets = self._facets(poly, look)
             facets_now.append(facets)

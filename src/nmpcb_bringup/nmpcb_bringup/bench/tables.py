@@ -11,6 +11,7 @@ planner + controller time of one step.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -60,7 +61,9 @@ class Setup:
     perception: PerceptionParams
 
     @classmethod
+    @lru_cache(maxsize=None)
     def of(cls, config_name: str) -> 'Setup':
+        """Read once per process: every run of a benchmark asks for it."""
         config = config_path(config_name)
         return cls(vehicle=config_params(config, VehicleParams, '/**', 'vehicle.'),
                    sim=config_params(config, SimParams, 'ackermann_sim', 'sim.'),
