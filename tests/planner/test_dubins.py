@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from nmpcb_planner.dubins import (WORDS, candidate_paths, dubins_poses, shortest_path,
-                                  time_parametrize)
+                                  time_parametrize, turn_and_straight)
 
 
 def _pose_error(a, b):
@@ -86,3 +86,29 @@ def test_time_parametrisation_cruises_then_stops_at_the_end():
     assert 10.5 < times[-1] - 5.0 < 11.5
     with pytest.raises(ValueError):
         time_parametrize(s, speed=0.0)
+
+
+def test_turn_and_straight_reaches_the_point_as_the_shortest_way_to_it():
+    rng = np.random.default_rng(3)
+    outside = 0
+    for _ in range(300):
+        start, point, radius = rng.uniform(-10, 10, 3), rng.uniform(-10, 10, 2), rng.uniform(0.5, 4.0)
+        path = turn_and_straight(start, point, radius)
+        end = path.poses_at(np.array([path.length]))[0]
+        assert np.hypot(*(end[:2] - point)) < 1e-6
+        assert path.segments[2] == 0.0 and path.word in ('LSL', 'RSR')
+        normal = np.array([-np.sin(start[2]), np.cos(start[2])])
+        centres = [start[:2] + radius * normal, start[:2] - radius * normal]
+        if min(np.hypot(*(point - c)) for c in centres) > radius:
+            outside += 1
+            # No Dubins path into the point, at any heading, is shorter.
+            headings = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+            assert path.length <= min(shortest_path(start, [*point, h], radius).length for h in headings) + 1e-6
+    assert outside > 200
+
+
+def test_turn_and_straight_beside_the_car_turns_the_other_way():
+    # Inside the left turning circle: the left turn cannot reach it, the right turn goes round.
+    path = turn_and_straight([0.0, 0.0, 0.0], [0.5, 0.5], 2.0)
+    assert path.word == 'RSR' and path.segments[0] > np.pi * 2.0
+    assert turn_and_straight([0.0, 0.0, 0.0], [5.0, 0.0], 2.0).length == pytest.approx(5.0)

@@ -141,6 +141,29 @@ def shortest_path(start, goal, radius: float) -> DubinsPath:
     return min(candidate_paths(start, goal, radius), key=lambda p: p.length)
 
 
+def turn_and_straight(start, point, radius: float) -> DubinsPath:
+    """The shorter of the two paths of one turn and one straight from `start` to the position
+    `point` (any final heading): the shortest path there when the point lies outside both
+    turning circles (else a shorter one turns twice; the turning circles touch only at the
+    car, so one side always has a way)."""
+    start = np.asarray(start, dtype=float).reshape(3)
+    x, y, theta = start
+    best = None
+    for turn, word in ((1.0, 'LSL'), (-1.0, 'RSR')):
+        centre = np.array([x - turn * radius * np.sin(theta), y + turn * radius * np.cos(theta)])
+        offset = np.asarray(point, dtype=float)[:2] - centre
+        d = float(np.hypot(*offset))
+        if d < radius:
+            continue
+        # The tangent from the circle through the point leaves it at this heading.
+        heading = np.arctan2(offset[1], offset[0]) - turn * (np.arccos(radius / d) - np.pi / 2)
+        arc = _mod2pi(turn * (heading - theta)) * radius
+        path = DubinsPath(start, radius, word, (arc, float(np.sqrt(d * d - radius * radius)), 0.0))
+        if best is None or path.length < best.length:
+            best = path
+    return best
+
+
 def dubins_poses(start, goal, radius: float, step: float) -> Tuple[np.ndarray, np.ndarray]:
     """Poses (M, 3) and arc lengths (M,) of the shortest Dubins path, every `step` metres."""
     return shortest_path(start, goal, radius).sample(step)

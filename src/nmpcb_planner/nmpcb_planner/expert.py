@@ -70,21 +70,23 @@ def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarra
     return field.reshape(px.shape)
 
 
-def grid_path(scenario: Scenario, params: ExpertParams, turn_radius: float = 0.0) -> Optional[np.ndarray]:
-    """A* from start to goal on the clearance-weighted grid; world points (K, 2) or None.
-    The two circles of `turn_radius` tangent to the start heading are blocked too: the car
-    cannot reach their insides going forward, so the path leaves the start the way it can."""
-    x0, y0, x1, y1 = scenario.bounds
+def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence[Obstacle],
+              bounds: Sequence[float], params: ExpertParams, turn_radius: float = 0.0) -> Optional[np.ndarray]:
+    """A* from the start pose [x, y, theta] to the goal position over bounds [x_min, y_min,
+    x_max, y_max] on the clearance-weighted grid; world points (K, 2) or None. The two circles
+    of `turn_radius` tangent to the start heading are blocked too: the car cannot reach their
+    insides going forward, so the path leaves the start the way it can."""
+    x0, y0, x1, y1 = bounds
     res = params.resolution
     xs = np.arange(x0 + res / 2, x1, res)
     ys = np.arange(y0 + res / 2, y1, res)
-    field = clearance_field(scenario.obstacles, xs, ys)
+    field = clearance_field(obstacles, xs, ys)
     closeness = np.clip((params.preferred_clearance - field) /
                         (params.preferred_clearance - params.inflation), 0.0, 1.0)
     cost = 1.0 + params.clearance_weight * closeness ** 2
     blocked = field < params.inflation
     if turn_radius > 0:
-        sx, sy, sth = scenario.start
+        sx, sy, sth = start
         px, py = np.meshgrid(xs, ys)
         for side in (-1.0, 1.0):
             cx, cy = sx - side * turn_radius * math.sin(sth), sy + side * turn_radius * math.cos(sth)
@@ -95,20 +97,20 @@ def grid_path(scenario: Scenario, params: ExpertParams, turn_radius: float = 0.0
         return (min(max(int((point[1] - y0) / res), 0), rows - 1),
                 min(max(int((point[0] - x0) / res), 0), cols - 1))
 
-    start, goal = cell(scenario.start), cell(scenario.goal)
+    start_cell, goal_cell = cell(start), cell(goal)
     # The endpoints lie clear of obstacles by the generator's contract; unblock them in case
     # the inflation reaches them.
-    blocked[start] = blocked[goal] = False
+    blocked[start_cell] = blocked[goal_cell] = False
     cost_list = cost.tolist()
     blocked_list = blocked.tolist()
-    best = {start: 0.0}
-    parent = {start: None}
-    gr, gc = goal
-    frontier = [(math.hypot(start[0] - gr, start[1] - gc), start)]
+    best = {start_cell: 0.0}
+    parent = {start_cell: None}
+    gr, gc = goal_cell
+    frontier = [(math.hypot(start_cell[0] - gr, start_cell[1] - gc), start_cell)]
     closed = set()
     while frontier:
         _, current = heapq.heappop(frontier)
-        if current == goal:
+        if current == goal_cell:
             break
         if current in closed:
             continue
@@ -126,16 +128,16 @@ def grid_path(scenario: Scenario, params: ExpertParams, turn_radius: float = 0.0
                 best[(nr, nc)] = candidate
                 parent[(nr, nc)] = current
                 heapq.heappush(frontier, (candidate + math.hypot(nr - gr, nc - gc), (nr, nc)))
-    if goal not in parent:
+    if goal_cell not in parent:
         return None
     cells = []
-    node = goal
+    node = goal_cell
     while node is not None:
         cells.append(node)
         node = parent[node]
     cells.reverse()
     points = np.array([[xs[c], ys[r]] for r, c in cells])
-    points[0], points[-1] = scenario.start[:2], scenario.goal[:2]
+    points[0], points[-1] = start[:2], goal[:2]
     return points
 
 
@@ -212,7 +214,8 @@ def expert_trajectory(scenario: Scenario, vehicle: VehicleParams,
     for inflation in (params.inflation, *params.retry_inflations):
         attempt = replace(params, inflation=inflation,
                           preferred_clearance=max(params.preferred_clearance, inflation + 1.0))
-        points = grid_path(scenario, attempt, params.turn_radius_factor * vehicle.min_turning_radius)
+        points = grid_path(scenario.start, scenario.goal, scenario.obstacles, scenario.bounds, attempt,
+                           params.turn_radius_factor * vehicle.min_turning_radius)
         if points is None:
             continue
         result = track(scenario, vehicle, smooth_path(points, params.smoothing_window, params.path_step),
