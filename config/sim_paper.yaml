@@ -114,7 +114,13 @@ rda_planner:
     odom_jump_tolerance: 1.0            # m; odometry moving farther than the car can drive plus this is a jump: the planner starts afresh
     horizon: 10                         # receding horizon, steps
     dt: 0.1                             # step of the model and of the plan [s]
-    cruise_speed: 3.0                   # speed of the Dubins reference [m/s]
+    reference: global                   # reference path: global (A* around the obstacles in view, as RDA runs under a global planner) | dubins (obstacle-unaware Dubins curve to the goal pose)
+    global_resolution: 0.75             # cell size of the global A* [m]
+    global_inflation: 1.5               # the global path keeps the rear axle this far from obstacles where it can [m]
+    global_margin: 8.0                  # the global search covers the box around car and goal grown by this [m]
+    global_approach: 15.0               # the global path ends in a turn and a straight into the goal from as far back as this where that is clear [m]
+    global_replan_period: 1.0           # the global path is searched again this often, and on a new goal [s]
+    cruise_speed: 3.0                   # speed of the reference [m/s]
     goal_decel: 1.0                     # deceleration of the reference to stop at the goal [m/s^2]
     radius_factor: 1.2                  # Dubins turning radius, a multiple of the car minimum
     path_step: 0.25                     # arc-length sampling of the reference [m]
@@ -130,15 +136,16 @@ rda_planner:
     max_sd: 1.0                         # largest safety distance worth rewarding [m]
     rho_distance: 2000.0                # ADMM penalty on the distance constraint I >= 0 [1/m^2]
     rho_rotation: 1.0                   # ADMM penalty on the rotation coupling H = 0
+    coupling_range: 2.0                 # the rotation coupling binds obstacles nearer the planned rectangle than this; farther ones leave the heading free [m]
     max_iterations: 4                   # ADMM iterations per planning step at most
     tolerance: 0.02                     # ADMM stops when constraint residual and position change are below [m]
     max_obstacles: 5                    # most obstacles in the problem: the nearest in range
     circle_sides: 8                     # sides of the circumscribed polygon standing for a circle
     inclusion_radius: 0.0               # obstacles nearer the car than this enter [m]; 0 = auto: horizon reach at top speed + footprint + max_sd
     max_steer_rate: 1.5                 # steering rate limit of the model [rad/s]
-    qp_solver: osqp                     # QP solver of both ADMM steps: osqp | qrqp | proxqp
+    qp_solver: osqp                     # QP solver of the trajectory step: osqp | qrqp | proxqp
     clearance_slack: 0.05               # a plan nearer an obstacle than min_sd minus this (true rectangle) is not converged [m]
-    plan_tail: true                     # append the Dubins path from the horizon end to the goal, so the plan outlasts any controller horizon
+    plan_tail: true                     # append the reference path from the horizon end to the goal, so the plan outlasts any controller horizon
 
 # The MPC controller: MDD-I by default.
 mpc_controller:

@@ -14,7 +14,7 @@ GOAL = np.array([40.0, 0.0, 0.0])
 
 @pytest.fixture(scope='module')
 def planner():
-    return RdaPlanner(RdaParams(), VEHICLE)
+    return RdaPlanner(RdaParams(reference='dubins'), VEHICLE)
 
 
 def _drive(planner, obstacles, steps):
@@ -47,7 +47,53 @@ def test_plans_keep_the_safety_distance_across_a_straight_reference(planner, obs
     for plan in used:
         assert _horizon_clearance(plan, obstacles) >= p.min_sd - p.clearance_slack
     assert sum(plan.status == CONVERGED for plan in used) >= 0.5 * len(used)
-    assert state[0] > 4.0, 'the car should at least approach the obstacles'
+    far_side = max(float(np.max(o.as_polygon(32).vertices[:, 0] if isinstance(o, Circle) else o.vertices[:, 0]))
+                   for o in obstacles)
+    assert state[0] > far_side, 'the car should get past the obstacles, not stop in front of them'
+
+
+def test_the_global_reference_leads_round_a_wall_the_straight_line_runs_into():
+    wall = [ConvexPolygon.rectangle(12.0, 1.0, 1.5, 10.0)]        # |y| < 6: no room to swerve on the line
+    planner = RdaPlanner(RdaParams(), VEHICLE)
+    plans, state = _drive(planner, wall, 120)
+    assert all(plan.reference == 'global' and not plan.fallback for plan in plans)
+    assert min(_horizon_clearance(plan, wall) for plan in plans) >= planner.params.min_sd - planner.params.clearance_slack
+    assert state[0] > 14.0
+    # The reference path kept its distance too: the rear axle at least the inflation away.
+    path = planner._global_path
+    assert np.min(wall[0].signed_distance(path[1:])) >= planner.params.global_inflation - planner.params.global_resolution
+
+
+def test_the_global_path_ends_in_a_turn_and_a_straight_into_the_goal(planner):
+    # A grid path that ends in a right angle the car cannot turn: east, then north to the goal.
+    step = planner.params.path_step
+    east = np.column_stack([np.arange(0.0, 20.0, step), np.zeros(80)])
+    north = np.column_stack([np.full(40, 20.0), np.arange(0.0, 10.0, step) + step])
+    corner = np.vstack([east, north])
+    goal = corner[-1]
+    inflation = planner.params.global_inflation
+    path = planner._with_approach(corner, goal, [], inflation)
+    np.testing.assert_allclose(path[-1], goal, atol=1e-9)
+    heading = np.unwrap(np.arctan2(*np.diff(path, axis=0)[:, ::-1].T))
+    curvature = np.abs(np.diff(heading)) / np.hypot(*np.diff(path, axis=0).T)[1:]
+    assert np.max(curvature) <= 1.05 / (planner.params.radius_factor * VEHICLE.min_turning_radius)
+    # An obstacle beside the goal leaves no clear approach: the path stays as it was.
+    beside = [Circle([goal[0], goal[1] - 1.5], 0.5)]
+    np.testing.assert_array_equal(planner._with_approach(corner, goal, beside, inflation), corner)
+
+
+def test_rda_and_mdd1_reach_the_goal_of_a_line_scenario_in_closed_loop():
+    from nmpcb_bringup.closed_loop import run_closed_loop
+    from nmpcb_controller.controller import MpcController
+    from nmpcb_controller.ocp import MpcParams
+    from nmpcb_planner.dataset import EVALUATION_SEED_BASE
+    from nmpcb_sim.scenario import generate_line
+    # The first evaluation line scenario: RDA once passed its goal aside and looped out of bounds.
+    scenario = generate_line(EVALUATION_SEED_BASE)
+    record = run_closed_loop(scenario, VEHICLE, MpcController(MpcParams(solver='ipopt'), VEHICLE),
+                             closed_loop_planner(VEHICLE))
+    assert record.outcome == 'goal_reached', record.outcome
+    assert record.min_clearance > 0.3
 
 
 def test_the_plan_starts_at_the_car_and_is_time_parametrised(planner):

@@ -33,6 +33,7 @@ def test_the_controller_drives_on_the_rda_plan_without_falling_back():
                          lambda m: _status(m, 'rda_planner') is not None
                          and int(_value(_status(m, 'rda_planner'), 'plans') or 0) > 5, timeout=20)
         assert _value(_status(rda, 'rda_planner'), 'failures') is None
+        assert _value(_status(rda, 'rda_planner'), 'reference') == 'global'
         ctrl = g.wait_for('diagnostics', DiagnosticArray,
                           lambda m: _status(m, 'mpc_controller') is not None
                           and int(_value(_status(m, 'mpc_controller'), 'steps') or 0) > 5, timeout=20)

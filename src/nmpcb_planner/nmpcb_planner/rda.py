@@ -3,16 +3,18 @@ Autonomous Navigation in Cluttered Environments", IEEE RA-L 8(3), 2023), reimple
 published description on CasADi's QP interface.
 
 A receding-horizon MPC of the kinematic bicycle (linearised about the previous solution) tracks
-a goal-directed Dubins reference. Collision avoidance is OBCA's: the car's true rectangle
-{p + R(theta) z : G z <= g} keeps a distance d_t from each obstacle {y : A y <= b} when there are
-lambda >= 0, mu >= 0 with
+a reference path: by default a global path (A* around the obstacles in view, ending in a turn
+and a straight into the goal), as RDA runs as the local planner under a global one; or the
+obstacle-unaware Dubins curve to the goal pose. Collision avoidance is OBCA's: the car's true
+rectangle {p + R(theta) z : G z <= g} keeps a distance d_t from each obstacle {y : A y <= b}
+when there are lambda >= 0, mu >= 0 with
 
     I = lambda^T (A p_t - b) - mu^T g - d_t >= 0,   H = G^T mu + R(theta_t)^T A^T lambda = 0,
     ||A^T lambda|| <= 1,
 
 and the safety distance d_t in [min_sd, max_sd] is a decision variable rewarded in the cost.
 ADMM splits every solve: one QP in the states, inputs and d (lambda, mu fixed; I and H enter as
-augmented-Lagrangian penalties, H linearised in theta), one subproblem per obstacle in its
+augmented-Lagrangian penalties, both linearised in theta), one subproblem per obstacle in its
 (lambda, mu) (the trajectory fixed; independent of each other, so parallelisable; solved in
 closed form, see `_obstacle_step`), then the scaled multipliers y <- [y - I]_+ and
 zeta <- zeta + H. A few iterations run per planning step, warm
@@ -24,19 +26,22 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Dict, List, Optional, Sequence
 
 import casadi as ca
 import numpy as np
 
-from nmpcb_planner.dubins import shortest_path, time_parametrize
+from nmpcb_planner.dubins import shortest_path, time_parametrize, turn_and_straight
+from nmpcb_planner.expert import ExpertParams, grid_path, smooth_path
 from nmpcb_sim.geometry import Circle, ConvexPolygon, polygon_distance, wrap_angle
 from nmpcb_sim.vehicle import VehicleParams
 
 NS, NU = 4, 2              # state [x, y, v, theta] of the rear-axle centre; input [a, delta]
 ROBOT_FACETS = 4           # the car's rectangle in its own frame: G z <= g
 QP_SOLVERS = ('osqp', 'qrqp', 'proxqp')
+REFERENCES = ('global', 'dubins')
+APPROACH_DETOUR = 1.5      # a goal approach longer than this many times the path it replaces is a loop
 
 CONVERGED = 'converged'
 MAX_ITERATIONS = 'max_iterations'
@@ -49,7 +54,15 @@ class RdaParams:
 
     horizon: int = field(default=10, metadata={'doc': 'receding horizon, steps'})
     dt: float = field(default=0.1, metadata={'doc': 'step of the model and of the plan [s]'})
-    cruise_speed: float = field(default=3.0, metadata={'doc': 'speed of the Dubins reference [m/s]'})
+    reference: str = field(default='global', metadata={
+        'doc': 'reference path: global (A* around the obstacles in view, as RDA runs under a global planner) | dubins (obstacle-unaware Dubins curve to the goal pose)'})
+    global_resolution: float = field(default=0.75, metadata={'doc': 'cell size of the global A* [m]'})
+    global_inflation: float = field(default=1.5, metadata={'doc': 'the global path keeps the rear axle this far from obstacles where it can [m]'})
+    global_margin: float = field(default=8.0, metadata={'doc': 'the global search covers the box around car and goal grown by this [m]'})
+    global_approach: float = field(default=15.0, metadata={
+        'doc': 'the global path ends in a turn and a straight into the goal from as far back as this where that is clear [m]'})
+    global_replan_period: float = field(default=1.0, metadata={'doc': 'the global path is searched again this often, and on a new goal [s]'})
+    cruise_speed: float = field(default=3.0, metadata={'doc': 'speed of the reference [m/s]'})
     goal_decel: float = field(default=1.0, metadata={'doc': 'deceleration of the reference to stop at the goal [m/s^2]'})
     radius_factor: float = field(default=1.2, metadata={'doc': 'Dubins turning radius, a multiple of the car minimum'})
     path_step: float = field(default=0.25, metadata={'doc': 'arc-length sampling of the reference [m]'})
@@ -65,6 +78,8 @@ class RdaParams:
     max_sd: float = field(default=1.0, metadata={'doc': 'largest safety distance worth rewarding [m]'})
     rho_distance: float = field(default=2000.0, metadata={'doc': 'ADMM penalty on the distance constraint I >= 0 [1/m^2]'})
     rho_rotation: float = field(default=1.0, metadata={'doc': 'ADMM penalty on the rotation coupling H = 0'})
+    coupling_range: float = field(default=2.0, metadata={
+        'doc': 'the rotation coupling binds obstacles nearer the planned rectangle than this; farther ones leave the heading free [m]'})
     max_iterations: int = field(default=4, metadata={'doc': 'ADMM iterations per planning step at most'})
     tolerance: float = field(default=0.02, metadata={'doc': 'ADMM stops when constraint residual and position change are below [m]'})
     max_obstacles: int = field(default=5, metadata={'doc': 'most obstacles in the problem: the nearest in range'})
@@ -76,12 +91,15 @@ class RdaParams:
     clearance_slack: float = field(default=0.05, metadata={
         'doc': 'a plan nearer an obstacle than min_sd minus this (true rectangle) is not converged [m]'})
     plan_tail: bool = field(default=True, metadata={
-        'doc': 'append the Dubins path from the horizon end to the goal, so the plan outlasts any controller horizon'})
+        'doc': 'append the reference path from the horizon end to the goal, so the plan outlasts any controller horizon'})
 
     def __post_init__(self):
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f'qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}')
-        for name in ('dt', 'cruise_speed', 'radius_factor', 'path_step', 'rho_distance', 'rho_rotation',
+        if self.reference not in REFERENCES:
+            raise ValueError(f'reference must be one of {REFERENCES}, got {self.reference!r}')
+        for name in ('coupling_range', 'global_resolution', 'global_inflation', 'global_margin', 'global_approach', 'global_replan_period',
+                     'dt', 'cruise_speed', 'radius_factor', 'path_step', 'rho_distance', 'rho_rotation',
                      'tolerance', 'max_steer_rate', 'min_sd'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')
@@ -114,6 +132,7 @@ class RdaPlan:
     obstacles: int             # obstacles in the problem
     fallback: bool             # True: this is the last good plan standing in for a failed solve
     reason: str = ''           # why the solve failed ('' when it did not)
+    reference: str = ''        # the path the plan tracked: global | dubins (no global path found)
 
 
 def _rotation_t(theta):
@@ -211,6 +230,9 @@ class RdaPlanner:
         self._nominal_inputs: Optional[np.ndarray] = None
         self._nominal_states: Optional[np.ndarray] = None
         self._multipliers: Dict[object, dict] = {}
+        self._global_path: Optional[np.ndarray] = None
+        self._global_goal: Optional[np.ndarray] = None
+        self._global_time = -math.inf
 
     # --- the QPs, built once ------------------------------------------------------------
 
@@ -234,7 +256,7 @@ class RdaPlanner:
         P = self.ppack = _Pack()
         for name, shape in (('x0', (NS,)), ('u_prev', (NU,)), ('nom_x', (N + 1, NS)), ('nom_u', (N, NU)),
                             ('ref', (N + 1, NS)), ('active', (M,)), ('normal', (M, N, 2)), ('offset', (M, N)),
-                            ('support', (M, N)), ('g_mu', (M, N, 2)), ('y', (M, N)), ('zeta', (M, N, 2))):
+                            ('support', (M, N)), ('support_rate', (M, N)), ('g_mu', (M, N, 2)), ('coupled', (M, N)), ('y', (M, N)), ('zeta', (M, N, 2))):
             P.add(name, *shape)
         W = self.wpack = _Pack()
         W.add('x', N + 1, NS)
@@ -246,7 +268,8 @@ class RdaPlanner:
         x0, u_prev = P.sym(par, 'x0'), P.sym(par, 'u_prev')
         nom_x, nom_u, ref, active = P.sym(par, 'nom_x'), P.sym(par, 'nom_u'), P.sym(par, 'ref'), P.sym(par, 'active')
         normal, offset, support = P.sym(par, 'normal'), P.sym(par, 'offset'), P.sym(par, 'support')
-        g_mu, y, zeta = P.sym(par, 'g_mu'), P.sym(par, 'y'), P.sym(par, 'zeta')
+        support_rate = P.sym(par, 'support_rate')
+        g_mu, coupled, y, zeta = P.sym(par, 'g_mu'), P.sym(par, 'coupled'), P.sym(par, 'y'), P.sym(par, 'zeta')
 
         xs, us = ca.SX.sym('xs', NS), ca.SX.sym('us', NU)
         f = xs + p.dt * ca.vertcat(xs[2] * ca.cos(xs[3]), xs[2] * ca.sin(xs[3]), us[0],
@@ -276,14 +299,15 @@ class RdaPlanner:
             for t in range(N):
                 n_mt = normal[m, 2 * t:2 * t + 2].T
                 pos, theta, theta0 = X[t + 1, 0:2].T, X[t + 1, 3], nom_x[t + 1, 3]
-                distance = ca.dot(n_mt, pos) - offset[m, t] - support[m, t] - d[t]
+                distance = (ca.dot(n_mt, pos) - offset[m, t] - support[m, t]
+                            - support_rate[m, t] * (theta - theta0) - d[t])
                 g.append(sigma[m, t] + active[m] * (distance - y[m, t]))
                 lbg.append(0.0)
                 ubg.append(ca.inf)
                 rotated = _rotation_t(theta0) @ n_mt + (theta - theta0) * (_rotation_t_derivative(theta0) @ n_mt)
                 coupling = g_mu[m, 2 * t:2 * t + 2].T + rotated + zeta[m, 2 * t:2 * t + 2].T
                 cost += 0.5 * p.rho_distance * sigma[m, t] ** 2
-                cost += 0.5 * p.rho_rotation * active[m] * ca.sumsqr(coupling)
+                cost += 0.5 * p.rho_rotation * coupled[m, t] * ca.sumsqr(coupling)
         g = ca.vertcat(*g)
         self._primal_lbg, self._primal_ubg = np.array(lbg), np.array(ubg)
         self._primal = ca.qpsol('rda_primal', p.qp_solver, {'x': w, 'p': par, 'f': cost, 'g': g},
@@ -321,15 +345,76 @@ class RdaPlanner:
 
     # --- the reference ------------------------------------------------------------------
 
+    def _update_global_path(self, state, goal, obstacles, now) -> None:
+        """With reference 'global': the A* path from the car to the goal around all obstacles in
+        view (the expert's search), searched again every global_replan_period and on a new
+        goal. None when no search finds one; the Dubins curve then stands in."""
+        p = self.params
+        if p.reference != 'global':
+            return
+        new_goal = self._global_goal is None or not np.allclose(self._global_goal, goal)
+        if not new_goal and now - self._global_time < p.global_replan_period:
+            return
+        pose = np.array([state[0], state[1], state[3]])
+        ends = np.array([pose[:2], goal[:2]])
+        bounds = np.concatenate([ends.min(axis=0) - p.global_margin, ends.max(axis=0) + p.global_margin])
+        search = ExpertParams(resolution=p.global_resolution)
+        turn_radius = p.radius_factor * self.vehicle.min_turning_radius
+        self._global_path = None
+        # Beside an obstacle, or turned towards one, the strict search may find no way out.
+        for inflation, circles in ((p.global_inflation, turn_radius), (p.global_inflation, 0.0),
+                                   (self.vehicle.width / 2, 0.0)):
+            attempt = replace(search, inflation=inflation,
+                              preferred_clearance=max(search.preferred_clearance, inflation + 1.0))
+            points = grid_path(pose, goal, obstacles, bounds, attempt, circles)
+            if points is not None:
+                path = smooth_path(points, search.smoothing_window, p.path_step)
+                self._global_path = self._with_approach(path, goal, obstacles, inflation)
+                break
+        self._global_goal, self._global_time = goal.copy(), now
+
+    def _with_approach(self, path, goal, obstacles, inflation) -> np.ndarray:
+        """The path with its last stretch (up to global_approach long) replaced by a turn and a
+        straight into the goal, from its farthest point whence that stays `inflation` clear of
+        the obstacles and is no detour: the smoothed grid path may end in a corner tighter than
+        the car can turn, and the car would then pass the goal aside."""
+        p = self.params
+        radius = p.radius_factor * self.vehicle.min_turning_radius
+        step = np.diff(path, axis=0)
+        heading = np.arctan2(step[:, 1], step[:, 0])
+        remaining = np.cumsum(np.hypot(step[:, 0], step[:, 1])[::-1])[::-1]
+        stride = max(int(round(1.0 / p.path_step)), 1)      # candidates a metre apart
+        for i in range(0, len(step), stride):
+            if remaining[i] > p.global_approach:
+                continue
+            approach = turn_and_straight([path[i, 0], path[i, 1], heading[i]], goal, radius)
+            if approach.length > APPROACH_DETOUR * remaining[i]:
+                continue
+            points = approach.sample(p.path_step)[0][:, :2]
+            if all(np.min(o.signed_distance(points)) >= inflation for o in obstacles):
+                return np.vstack([path[:i], points])
+        return path
+
     def _reference_path(self, pose, goal, t0):
-        path = shortest_path(pose, goal, self.params.radius_factor * self.vehicle.min_turning_radius)
-        poses, s = path.sample(self.params.path_step)
-        times, speeds = time_parametrize(s, self.params.cruise_speed, self.params.goal_decel, t0=t0)
+        """Times, poses and speeds from `pose` on to the goal: along the global path from its
+        point nearest the pose (headings its tangents), else along the Dubins curve."""
+        p = self.params
+        if self._global_path is None:
+            path = shortest_path(pose, goal, p.radius_factor * self.vehicle.min_turning_radius)
+            poses, s = path.sample(p.path_step)
+        else:
+            rest = self._global_path[int(np.argmin(np.hypot(*(self._global_path - pose[:2]).T))):]
+            step = np.diff(rest, axis=0)
+            heading = np.arctan2(step[:, 1], step[:, 0])
+            heading = np.append(heading, heading[-1] if len(heading) else pose[2])
+            poses = np.column_stack([rest, heading])
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
+        times, speeds = time_parametrize(s, p.cruise_speed, p.goal_decel, t0=t0)
         return times, poses, speeds
 
     def _reference(self, state, goal, now) -> np.ndarray:
-        """(N+1, 4) [x, y, v, theta] at now + k dt along the Dubins path from the car to the goal;
-        headings unwrapped near the car's own, so the cost sees the short way round."""
+        """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the
+        goal; headings unwrapped near the car's own, so the cost sees the short way round."""
         times, poses, speeds = self._reference_path([state[0], state[1], state[3]], goal, now)
         t = now + self.params.dt * np.arange(self.N + 1)
         heading = np.unwrap(poses[:, 2])
@@ -359,6 +444,7 @@ class RdaPlanner:
     def _solve(self, state, goal, obstacles, ids, now, start) -> RdaPlan:
         p, N, M = self.params, self.N, self.M
         state = state.copy()
+        self._update_global_path(state, goal, obstacles, now)
         ref = self._reference(state, goal, now)
         state[3] = ref[0, 3] + wrap_angle(state[3] - ref[0, 3])
         nom_x, nom_u = self._nominal(state, ref, now)
@@ -382,13 +468,13 @@ class RdaPlanner:
             duals = self._obstacle_step(X, polygons)
             X_new, U, d = self._primal_step(state, X, U, ref, active, duals, y, zeta)
             change = float(np.max(np.abs(X_new[:, :2] - X[:, :2])))
+            distance, coupling = self._constraints(X_new, d, duals, X)
             X = X_new
-            distance, coupling = self._constraints(X, d, duals)
             y = np.maximum(y - distance, 0.0) * active[:, None]
-            zeta = (zeta + coupling) * active[:, None, None]
+            zeta = (zeta + coupling) * duals['coupled'][..., None]
             violation = np.maximum(-distance, 0.0) * active[:, None]
             residual = float(max(violation.max(initial=0.0),
-                                 (np.linalg.norm(coupling, axis=2) * active[:, None]).max(initial=0.0)))
+                                 (np.linalg.norm(coupling, axis=2) * duals['coupled']).max(initial=0.0)))
             if residual <= p.tolerance and change <= p.tolerance:
                 converged = True
                 break
@@ -407,7 +493,8 @@ class RdaPlanner:
         plan = RdaPlan(times=times, poses=poses, speeds=speeds, states=X,
                        status=CONVERGED if converged else MAX_ITERATIONS, iterations=iterations,
                        solve_time=time.perf_counter() - start, residual=residual, min_clearance=clearance,
-                       obstacles=len(polygons), fallback=False)
+                       obstacles=len(polygons), fallback=False,
+                       reference='dubins' if self._global_path is None else 'global')
         self._last_good = plan
         return plan
 
@@ -444,12 +531,19 @@ class RdaPlanner:
         least-penetrating facet normal. Obstacles are independent: parallelisable.
 
         Returns per (obstacle, step): normal n = A^T lambda, offset b^T lambda = max_u n.u,
-        support g^T mu (so that I = n.p - offset - support - d), and G^T mu = -R^T n."""
+        support g^T mu (so that I = n.p - offset - support - d), its rate as the car turns
+        (the support of the rectangle's nearest corner; with mu following the rotation this is
+        the bound's exact first-order change, which the trajectory step puts into I), G^T mu =
+        -R^T n, and whether the rotation coupling H = 0 binds (coupled): only where the
+        polygons are nearer than coupling_range. Farther away the dual has room to follow any
+        rotation, and holding it fixed would only damp the car's turning."""
         M, N = self.M, self.N
         normal = np.zeros((M, N, 2))
         offset = np.zeros((M, N))
         support = np.zeros((M, N))
+        support_rate = np.zeros((M, N))
         g_mu = np.zeros((M, N, 2))
+        coupled = np.zeros((M, N))
         pos, theta = X[1:, :2], X[1:, 3]
         c, s = np.cos(theta), np.sin(theta)
         rotation = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)          # (N, 2, 2)
@@ -458,9 +552,17 @@ class RdaPlanner:
             n = _best_separating_direction(corners, poly.vertices)                    # (N, 2)
             normal[m] = n
             offset[m] = (n @ poly.vertices.T).max(axis=1)
-            support[m] = np.einsum('tk,tk->t', n, pos) - np.einsum('tk,tvk->tv', n, corners).min(axis=1)
+            reach = np.einsum('tk,tvk->tv', n, corners)
+            nearest = np.argmin(reach, axis=1)
+            support[m] = np.einsum('tk,tk->t', n, pos) - reach[np.arange(N), nearest]
+            # How the support moves as the car turns about the rear axle (its nearest corner).
+            turned = np.einsum('tij,tj->ti', rotation, self.corners[nearest][:, ::-1] * [-1.0, 1.0])
+            support_rate[m] = -np.einsum('tk,tk->t', n, turned)
             g_mu[m] = -np.einsum('tji,tj->ti', rotation, n)
-        return {'normal': normal, 'offset': offset, 'support': support, 'g_mu': g_mu}
+            separation = np.einsum('tk,tk->t', n, pos) - offset[m] - support[m]
+            coupled[m] = separation < self.params.coupling_range
+        return {'normal': normal, 'offset': offset, 'support': support, 'support_rate': support_rate,
+                'g_mu': g_mu, 'coupled': coupled}
 
     def _primal_step(self, state, nom_x, nom_u, ref, active, duals, y, zeta):
         P, W = self.ppack, self.wpack
@@ -489,11 +591,13 @@ class RdaPlanner:
             raise RuntimeError(f'{what}: {stats.get("return_status", "failed")}')
 
     @staticmethod
-    def _constraints(X, d, duals):
-        """I (M, N) and H (M, N, 2) at the trajectory X with the duals of the obstacle step."""
+    def _constraints(X, d, duals, X_dual):
+        """I (M, N) and H (M, N, 2) at the trajectory X with the duals of the obstacle step
+        (taken at X_dual)."""
         pos, theta = X[1:, :2], X[1:, 3]
         n = duals['normal']
-        I = np.einsum('mtk,tk->mt', n, pos) - duals['offset'] - duals['support'] - d[None, :]
+        I = (np.einsum('mtk,tk->mt', n, pos) - duals['offset'] - duals['support']
+             - duals['support_rate'] * (theta - X_dual[1:, 3])[None, :] - d[None, :])
         c, s = np.cos(theta), np.sin(theta)
         rotated = np.stack([c * n[..., 0] + s * n[..., 1], -s * n[..., 0] + c * n[..., 1]], axis=-1)
         return I, duals['g_mu'] + rotated
@@ -526,7 +630,7 @@ class RdaPlanner:
             return RdaPlan(times=last.times, poses=last.poses, speeds=last.speeds, states=last.states,
                            status=FAILED, iterations=0, solve_time=elapsed, residual=math.inf,
                            min_clearance=last.min_clearance, obstacles=last.obstacles, fallback=True,
-                           reason=reason)
+                           reason=reason, reference=last.reference)
         pose = np.array([[state[0], state[1], state[3]]]) if np.all(np.isfinite(state)) else np.zeros((1, 3))
         still = np.tile(np.nan_to_num(state), (self.N + 1, 1))
         return RdaPlan(times=np.array([now if math.isfinite(now) else 0.0]), poses=pose, speeds=np.zeros(1),

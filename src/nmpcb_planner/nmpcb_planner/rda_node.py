@@ -79,6 +79,9 @@ class RdaNode(Node):
         d.set('residual_m', plan.residual)
         d.set('obstacles_in_problem', plan.obstacles)
         d.set('min_clearance_m', plan.min_clearance)
+        d.set('reference', plan.reference)
+        if self.rda_params.reference == 'global' and plan.reference == 'dubins':
+            d.count('global_path_missing')
         if plan.fallback:
             d.count('failures')
             d.status(DiagnosticStatus.WARN, f'solve failed ({plan.reason}); last good plan kept')

@@ -25,14 +25,15 @@ from nmpcb_perception.params import PerceptionParams
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE
 from nmpcb_sim.lidar import LidarParams
 from nmpcb_planner.planner import PlannerParams
+from nmpcb_planner.rda import RdaParams, closed_loop_planner
 from nmpcb_sim.scenario import GeneratorParams, generate_line, generate_square
 from nmpcb_sim.world import SimParams
 from nmpcb_sim.vehicle import VehicleParams
 
 SCENARIOS = {'square': generate_square, 'line': generate_line}
-# (planner, controller): the paper's four rows and the obstacle-unaware baseline.
+# (planner, controller): the paper's four rows and the obstacle-unaware baselines.
 PAIRS = [('rda', 'mpc_dcbf'), ('rda', 'mdd1'), ('neural_dubins', 'mdd1'), ('neural_dubins', 'mdd2'),
-         ('dubins', 'mdd1')]
+         ('dubins', 'mdd1'), ('rda_dubins', 'mdd1')]
 QUICK_PAIRS = [('neural_dubins', 'mdd1'), ('dubins', 'mdd1')]
 # Paper, Tables I and II: success rate, planner ms, controller ms, max ms (None: not reported).
 PAPER = {
@@ -45,7 +46,7 @@ PAPER = {
     ('line', 'neural_dubins', 'mdd1'): (0.76, 5, 48, 92),
     ('line', 'neural_dubins', 'mdd2'): (0.80, 5, 93, 193),
 }
-NAMES = {'rda': 'RDA', 'neural_dubins': 'Neural Dubins', 'dubins': 'Dubins (obstacle-unaware)',
+NAMES = {'rda': 'RDA', 'rda_dubins': 'RDA on the Dubins reference', 'neural_dubins': 'Neural Dubins', 'dubins': 'Dubins (obstacle-unaware)',
          'mdd1': 'MDD-I', 'mdd2': 'MDD-II', 'mpc_dcbf': 'MPC-DCBF'}
 
 
@@ -59,6 +60,7 @@ class Setup:
     mpc: MpcParams
     lidar: LidarParams
     perception: PerceptionParams
+    rda: RdaParams
 
     @classmethod
     @lru_cache(maxsize=None)
@@ -70,27 +72,30 @@ class Setup:
                    planner=config_params(config, PlannerParams, 'neural_dubins_planner', 'planner.'),
                    mpc=config_params(config, MpcParams, 'mpc_controller'),
                    lidar=config_params(config, LidarParams, 'ackermann_sim', 'lidar.'),
-                   perception=config_params(config, PerceptionParams, 'scan_to_polygons'))
+                   perception=config_params(config, PerceptionParams, 'scan_to_polygons'),
+                   rda=config_params(config, RdaParams, 'rda_planner'))
 
 
-def make_planner(name: str, vehicle: VehicleParams, params: PlannerParams = PlannerParams()) -> Callable:
-    """A reference planner for the closed loop, by its DESIGN.md name; the obstacle-unaware
-    Dubins baseline drives at the Neural Dubins planner's reference speed and radius."""
+def make_planner(name: str, setup: Setup) -> Callable:
+    """A reference planner for the closed loop, by its DESIGN.md name, set as the config sets
+    its node; the obstacle-unaware Dubins baseline drives at the Neural Dubins planner's
+    reference speed and radius, and 'rda_dubins' is RDA on that reference instead of its
+    global path."""
+    vehicle, params = setup.vehicle, setup.planner
     if name == 'dubins':
         return DubinsPlanner(vehicle, speed=params.reference_speed, radius_factor=params.radius_factor,
                              step=params.path_step, decel=params.goal_decel)
     if name == 'neural_dubins':
         from nmpcb_planner.planner import NeuralDubinsPlanner
         return NeuralDubinsPlanner(params, vehicle)
-    if name == 'rda':
-        from nmpcb_planner.rda import closed_loop_planner
-        return closed_loop_planner(vehicle)
+    if name in ('rda', 'rda_dubins'):
+        return closed_loop_planner(vehicle, replace(setup.rda, reference='global' if name == 'rda' else 'dubins'))
     raise ValueError(f'unknown planner {name!r}')
 
 
 def planner_available(name: str) -> bool:
     try:
-        make_planner(name, VehicleParams())
+        make_planner(name, Setup.of('sim_paper'))
         return True
     except ImportError:
         return False
@@ -106,7 +111,7 @@ def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
     setup = Setup.of(config)
     key = (planner_name, formulation, config)
     if key not in _cache:
-        _cache[key] = (make_planner(planner_name, setup.vehicle, setup.planner),
+        _cache[key] = (make_planner(planner_name, setup),
                        MpcController(replace(setup.mpc, **formulation_overrides(formulation)), setup.vehicle))
     planner, controller = _cache[key]
     scenario = SCENARIOS[kind](EVALUATION_SEED_BASE + seed, GeneratorParams(scale=scale))
