@@ -84,7 +84,7 @@ neural_dubins_planner:
     planner.goal_distance: 0.0     # m, plan to the goal itself within this distance; 0 = the model's lookahead
     planner.goal_tolerance: 1.0    # m, within this distance the goal is reached and the plan holds
     planner.threads: 1             # torch CPU threads
-    planner.torchscript: false     # run the network compiled to TorchScript instead of eager torch
+    planner.torchscript: false     # run the network's encoders (reference path, grid) compiled to TorchScript; the per-step decoder tick runs in numpy either way
 
 dubins_planner:
   ros__parameters:

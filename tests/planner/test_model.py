@@ -3,7 +3,8 @@ import importlib.resources
 import torch
 
 from nmpcb_planner.encoding import EncodingParams
-from nmpcb_planner.model import SHIPPED_MODEL, ModelParams, NeuralDubinsModel, load_checkpoint, save_checkpoint
+from nmpcb_planner.model import (SHIPPED_MODEL, DecoderTick, ModelParams, NeuralDubinsModel, load_checkpoint,
+                                 save_checkpoint)
 
 
 def _inputs(batch=3, ticks=7, cells=50):
@@ -55,3 +56,21 @@ def test_shipped_model_loads_and_is_small():
     checkpoint = load_checkpoint()
     assert checkpoint.info['train_instances'] > 0
     assert not checkpoint.model.training
+
+
+def test_the_numpy_decoder_tick_follows_the_torch_decoder():
+    model = load_checkpoint().model
+    generator = torch.Generator().manual_seed(1)
+    reference = torch.rand(1, 32, 4, generator=generator)
+    grid = (torch.rand(1, 50, 50, generator=generator) > 0.8).float()
+    goal = torch.rand(1, 4, generator=generator)
+    path = torch.rand(1, 12, 4, generator=generator)
+    with torch.inference_mode():
+        state, z = model.encode(reference, grid)
+        expected, _ = model.decode(state, z, goal, path)
+    tick = DecoderTick(model)
+    tick.condition(z[0].double().numpy(), goal[0].double().numpy())
+    carried = (state[0][0, 0].double().numpy(), state[1][0, 0].double().numpy())
+    for t in range(path.shape[1]):
+        out, carried = tick(carried, path[0, t].double().numpy())
+        assert abs(out - expected[0, t].double().numpy()).max() < 1e-5, t

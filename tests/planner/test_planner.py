@@ -10,21 +10,14 @@ START = np.array([0.0, 0.0, 0.0, 0.0])     # x, y, v, theta
 GOAL = np.array([40.0, 0.0, 0.0])
 
 
-class FixedHead(torch.nn.Module):
-    """Stands in for the network's last layer: always the same output."""
-
-    def __init__(self, output):
-        super().__init__()
-        self.output = torch.tensor(output, dtype=torch.float32)
-
-    def forward(self, hidden):
-        return self.output.expand(*hidden.shape[:-1], 4)
-
-
 def _planner(model_path, head_output=None):
+    """A planner whose network's last layer, with `head_output`, always gives that output."""
     planner = NeuralDubinsPlanner(PlannerParams(model_path=str(model_path)), VehicleParams())
     if head_output is not None:
-        planner.checkpoint.model.head = FixedHead(head_output)
+        head = planner.checkpoint.model.head
+        with torch.no_grad():
+            head.weight.zero_()
+            head.bias.copy_(torch.tensor(head_output))
     return planner
 
 
@@ -55,7 +48,8 @@ def test_target_inside_an_obstacle_falls_back_and_is_counted(untrained_model):
 def test_last_good_target_stands_in(untrained_model):
     planner = _planner(untrained_model, [1.0, 0.0, 1.0, 0.0])
     first = planner.plan(START, GOAL, [], 0.0)
-    planner.checkpoint.model.head = FixedHead([float('nan')] * 4)
+    # Mid-episode the network's output turns non-finite (its run-time tick stands in for it).
+    planner._tick = lambda state, pose: (np.full(4, np.nan), state)
     ref = planner.plan(START, GOAL, [], 0.1)
     assert ref.fallback == 'target_not_finite' and ref.source == 'last_target'
     assert np.allclose(ref.target, first.target)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Tuple
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -76,6 +77,37 @@ class NeuralDubinsModel(nn.Module):
     def forward(self, reference, grid, goal, path) -> torch.Tensor:
         state, z = self.encode(reference, grid)
         return self.decode(state, z, goal, path)[0]
+
+
+class DecoderTick:
+    """The decoder (LSTM and head) of a model for one tick at a time, in numpy: the run-time
+    step. A tick is two small matrix-vector products, for which torch's per-call overhead is
+    most of the cost (measured: ~0.4 ms per tick in torch, ~0.07 ms here). The equations are
+    torch.nn.LSTM's (gates i, f, g, o); `condition` folds in the inputs that stay the same
+    while the map and the goal do: Z and the goal."""
+
+    def __init__(self, model: nn.Module):
+        lstm, head = model.decoder, model.head
+        self._w_input = lstm.weight_ih_l0.detach().double().numpy()
+        self._w_hidden = lstm.weight_hh_l0.detach().double().numpy()
+        self._bias = (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach().double().numpy()
+        self._w_head = head.weight.detach().double().numpy()
+        self._b_head = head.bias.detach().double().numpy()
+        self._fixed = POSE_FEATURES        # trailing inputs that change every tick: the pose
+        self._conditioned = self._bias
+
+    def condition(self, z: np.ndarray, goal: np.ndarray) -> None:
+        """Z (F,) and the goal's features (4,) for the ticks that follow."""
+        self._conditioned = self._w_input[:, :-self._fixed] @ np.concatenate([z, goal]) + self._bias
+
+    def __call__(self, state: Tuple[np.ndarray, np.ndarray], pose: np.ndarray):
+        """(output (4,), state after the tick) from state (h, c) and the pose's features (4,)."""
+        h, c = state
+        gates = self._conditioned + self._w_input[:, -self._fixed:] @ pose + self._w_hidden @ h
+        i, f, g, o = np.split(gates, 4)
+        c = c / (1.0 + np.exp(-f)) + np.tanh(g) / (1.0 + np.exp(-i))
+        h = np.tanh(c) / (1.0 + np.exp(-o))
+        return self._w_head @ h + self._b_head, (h, c)
 
 
 def export_torchscript(model: NeuralDubinsModel, path: Optional[Path] = None) -> torch.jit.ScriptModule:

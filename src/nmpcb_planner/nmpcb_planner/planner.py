@@ -29,8 +29,8 @@ import torch
 from nmpcb_planner.dubins import shortest_path, time_parametrize
 from nmpcb_planner.encoding import decode_target, reference_features
 from nmpcb_planner.grid import SceneFrame, rasterize
-from nmpcb_planner.model import export_torchscript, load_checkpoint
-from nmpcb_sim.geometry import Obstacle, clearance
+from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
+from nmpcb_sim.geometry import ConvexPolygon, Obstacle, clearance
 from nmpcb_sim.vehicle import VehicleParams
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class PlannerParams:
     goal_tolerance: float = field(default=1.0, metadata={'doc': 'within this distance the goal is reached and the plan holds [m]'})
     threads: int = field(default=1, metadata={'doc': 'torch CPU threads'})
     torchscript: bool = field(default=False, metadata={
-        'doc': 'run the network compiled to TorchScript (export_torchscript) instead of eager torch'})
+        'doc': "run the network's encoders (reference path, grid) compiled to TorchScript (export_torchscript); the per-step decoder tick runs in numpy either way"})
 
     def __post_init__(self):
         for name in ('reference_speed', 'goal_decel', 'radius_factor', 'path_step', 'max_detour', 'goal_tolerance'):
@@ -70,6 +70,17 @@ class GoalRefused(ValueError):
     pass
 
 
+def obstacle_key(obstacles: Sequence[Obstacle]) -> bytes:
+    """The obstacles' geometry as bytes: equal keys, equal obstacles (new objects included,
+    as each perception message brings), so work that depends on them alone can be reused."""
+    parts = []
+    for o in obstacles:
+        parts.append(o.vertices.tobytes() if isinstance(o, ConvexPolygon)
+                     else np.append(o.center, o.radius).tobytes())
+        parts.append(b'|')
+    return b''.join(parts)
+
+
 class NeuralDubinsPlanner:
     """use_network=False gives the obstacle-unaware baseline: the Dubins curve to the goal."""
 
@@ -83,13 +94,15 @@ class NeuralDubinsPlanner:
             torch.set_num_threads(params.threads)
             if params.torchscript:
                 self.checkpoint.model = export_torchscript(self.checkpoint.model)
-        self._goal: Optional[np.ndarray] = None
+        self._geometry_cache = (None, np.zeros((0, 2)), np.zeros(0))
+        self.reset()
         self._reached = False
 
     # --- episode --------------------------------------------------------------------------
 
     def reset(self) -> None:
         self._goal = None
+        self._checked = (b'', b'', '')      # (goal, obstacle key, goal_problem) of the last check
 
     def goal_problem(self, goal, obstacles: Sequence[Obstacle]) -> str:
         """Why a goal cannot be planned to ('' when it can)."""
@@ -108,20 +121,24 @@ class NeuralDubinsPlanner:
             return
         enc = self.checkpoint.encoding
         self._frame = SceneFrame(pose[:2], goal[:2], enc.min_scene_length)
-        self._goal_features = torch.from_numpy(self._frame.poses_to_features(goal)[0].astype(np.float32))
+        self._goal_features = self._frame.poses_to_features(goal)[0]
         reference = reference_features(self._frame, pose, goal, enc.radius_factor * self.vehicle.min_turning_radius,
                                        enc.dubins_points)
         with torch.inference_mode():
-            self._state = self.checkpoint.model.encode_path(torch.from_numpy(reference.astype(np.float32))[None])
+            h, c = self.checkpoint.model.encode_path(torch.from_numpy(reference.astype(np.float32))[None])
+        self._state = (h[0, 0].double().numpy(), c[0, 0].double().numpy())
+        self._tick = DecoderTick(self.checkpoint.model)
         self._tick_length = enc.tick * self._frame.length
         self._since_tick = self._tick_length      # the start pose is the decoder's first tick
         self._last_xy = pose[:2].copy()
         self._grid_bytes = b''
-        self._z = None
+        self._obstacle_key = None
 
     def forget_map(self) -> None:
-        """Drop the cached obstacle feature Z, so that the next step runs the CNN again."""
+        """Drop the cached grid and obstacle feature Z, so that the next step draws the grid
+        and runs the CNN again."""
         self._grid_bytes = b''
+        self._obstacle_key = None
 
     # --- the step ---------------------------------------------------------------------------
 
@@ -132,7 +149,10 @@ class NeuralDubinsPlanner:
         state = np.asarray(state, dtype=float).reshape(4)
         pose = np.array([state[0], state[1], state[3]])
         goal = np.asarray(goal, dtype=float).reshape(3)
-        problem = self.goal_problem(goal, obstacles)
+        key = self._geometry(obstacles)[0]
+        if (goal.tobytes(), key) != self._checked[:2]:
+            self._checked = (goal.tobytes(), key, self.goal_problem(goal, obstacles))
+        problem = self._checked[2]
         if problem:
             raise GoalRefused(problem)
         if self._goal is None or not np.array_equal(goal, self._goal):
@@ -143,7 +163,7 @@ class NeuralDubinsPlanner:
             return self._hold(pose, t)
         if self.checkpoint is None or to_goal <= self._goal_distance():
             return self._to(pose, goal, t, 'goal', stop=True)
-        target, path, fallback = self._predict(pose, obstacles)
+        target, path, fallback = self._predict(pose, obstacles, key)
         if not fallback:
             self._last_target = target
             return self._along(path, target, t, 'network')
@@ -160,26 +180,27 @@ class NeuralDubinsPlanner:
         # Two turning radii out, a Dubins curve into the goal rarely needs a loop.
         return max(self.checkpoint.encoding.lookahead * self._frame.length, 2.0 * self.radius)
 
-    def _predict(self, pose: np.ndarray, obstacles) -> tuple:
+    def _predict(self, pose: np.ndarray, obstacles, key: bytes) -> tuple:
         """The network's target [x, y, theta], the Dubins path to it and '' — or the reason
-        it is not usable."""
-        enc, model = self.checkpoint.encoding, self.checkpoint.model
-        grid = rasterize(obstacles, self._frame, enc.grid)
-        current = self._frame.poses_to_features(pose)[0].astype(np.float32)
-        with torch.inference_mode():
-            key = grid.tobytes()
-            if key != self._grid_bytes:      # an unchanged map keeps its feature Z
-                self._z = model.encode_grid(torch.from_numpy(grid)[None])
-                self._grid_bytes = key
-            out, state = model.decode(self._state, self._z, self._goal_features[None],
-                                      torch.from_numpy(current)[None, None])
+        it is not usable. `key`: obstacle_key(obstacles)."""
+        enc = self.checkpoint.encoding
+        current = self._frame.poses_to_features(pose)[0]
+        if key != self._obstacle_key:     # the same obstacles draw the same grid
+            grid = rasterize(obstacles, self._frame, enc.grid)
+            self._obstacle_key = key
+            if grid.tobytes() != self._grid_bytes:      # an unchanged grid keeps its feature Z
+                with torch.inference_mode():
+                    z = self.checkpoint.model.encode_grid(torch.from_numpy(grid)[None])
+                self._tick.condition(z[0].double().numpy(), self._goal_features)
+                self._grid_bytes = grid.tobytes()
+        out, state = self._tick(self._state, current)
         self._since_tick += float(np.hypot(*(pose[:2] - self._last_xy)))
         self._last_xy = pose[:2].copy()
         if self._since_tick >= self._tick_length:
             # The car has gone one tick of arc length: this pose joins the path so far.
             self._state = state
             self._since_tick = 0.0
-        features = decode_target(current, out[0, 0].numpy().astype(float), enc)
+        features = decode_target(current, out, enc)
         if not np.all(np.isfinite(features)):
             return None, None, 'target_not_finite'
         target = self._frame.features_to_poses(features)[0]
@@ -190,6 +211,16 @@ class NeuralDubinsPlanner:
             return None, None, 'target_unreachable'
         return target, path, ''
 
+    def _geometry(self, obstacles) -> tuple:
+        """(obstacle_key, centres (n, 2), bounding radii (n,)) of the obstacles; the arrays are
+        kept while the key is the same."""
+        key = obstacle_key(obstacles)
+        if key != self._geometry_cache[0]:
+            centres = np.array([o.centroid for o in obstacles], dtype=float).reshape(-1, 2)
+            radii = np.array([o.bounding_radius for o in obstacles], dtype=float)
+            self._geometry_cache = (key, centres, radii)
+        return self._geometry_cache
+
     def _footprint_clearance(self, pose: np.ndarray, obstacles, margin: float) -> float:
         """Clearance of the footprint at `pose`, exact for obstacles within `margin` of it
         (a bounding-circle test around the footprint's centre skips the rest; inf when none is
@@ -198,9 +229,9 @@ class NeuralDubinsPlanner:
         offset = v.length / 2 - v.rear_overhang
         x, y = float(pose[0]) + offset * np.cos(pose[2]), float(pose[1]) + offset * np.sin(pose[2])
         reach = float(np.hypot(v.length / 2, v.width / 2)) + margin
-        near = [o for o in obstacles
-                if np.hypot(o.centroid[0] - x, o.centroid[1] - y) - o.bounding_radius <= reach]
-        return clearance(v.footprint(*pose), near) if near else float('inf')
+        _, centres, radii = self._geometry(obstacles)
+        near = np.flatnonzero(np.hypot(centres[:, 0] - x, centres[:, 1] - y) - radii <= reach)
+        return clearance(v.footprint(*pose), [obstacles[i] for i in near]) if len(near) else float('inf')
 
     def _loop_free_path(self, pose: np.ndarray, target: np.ndarray):
         """The Dubins path to the target — or, when that loops (longer than max_detour times
