@@ -7,12 +7,10 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
-from nmpcb_bringup.testing import Graph
+from nmpcb_bringup.testing import TEST_CONTROLLER_PARAMS, Graph
 from nmpcb_sim.msgconv import seconds_to_stamp, yaw_to_quaternion
 from nmpcb_sim.rosutil import LATCHED_QOS
 
-# Solver without the compiler, and a deadline for a loaded test machine: timing is the bench's job.
-CONTROLLER = {'solver': 'ipopt', 'deadline': 0.08}
 
 SCENARIO = """
 name: pass_the_box
@@ -48,7 +46,7 @@ def test_drives_past_an_obstacle_to_the_goal_without_contact(tmp_path):
     with Graph(domain_id=81) as graph:
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
                     params={'scenario': str(scenario), 'publish_ground_truth_obstacles': True})
-        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=CONTROLLER)
+        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         graph.wait_for('odom', Odometry, timeout=20)
         graph.wait_for('cmd_vel', TwistStamped, timeout=30)      # the controller is up
         plan_pub = graph.publisher('plan', Path)
@@ -61,7 +59,7 @@ def test_drives_past_an_obstacle_to_the_goal_without_contact(tmp_path):
 
 def test_brakes_when_odometry_stops():
     with Graph(domain_id=82) as graph:
-        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=CONTROLLER)
+        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         odom_pub = graph.publisher('odom', Odometry)
         plan_pub = graph.publisher('plan', Path)
         feeding = {'on': True, 'x': 0.0}

@@ -7,12 +7,10 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
-from nmpcb_bringup.testing import Graph
+from nmpcb_bringup.testing import TEST_CONTROLLER_PARAMS, Graph
 from nmpcb_sim.msgconv import stamp_to_seconds, yaw_to_quaternion
 from nmpcb_sim.rosutil import LATCHED_QOS
 
-# Solver without the compiler, and a deadline for a loaded test machine: timing is the bench's job.
-CONTROLLER = {'solver': 'ipopt', 'deadline': 0.08}
 
 SCENARIO = """
 name: around_the_rock
@@ -37,7 +35,7 @@ def test_drives_around_an_obstacle_on_the_line_to_the_goal(tmp_path):
     with Graph() as graph:
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
                     params={'scenario': str(scenario), 'publish_ground_truth_obstacles': True})
-        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=CONTROLLER)
+        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         graph.start('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node',
                     params={'goal': [36.0, 0.0, 0.0]})
         plan = graph.wait_for('plan', Path, lambda m: len(m.poses) > 1, timeout=30)

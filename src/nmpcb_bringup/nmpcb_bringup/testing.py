@@ -28,6 +28,9 @@ CONFIG_DIR = Path(__file__).resolve().parents[3] / 'config'
 _SENSOR_TOPICS = {'scan', 'imu/data', 'obstacles/polygons'}
 _LATCHED_TOPICS = {'goal_pose', 'sim/status', 'sim/ground_truth', 'tf_static'}
 _domains = itertools.count()
+# mpc_controller for integration tests: a solver needing no compiler, and a deadline for a
+# loaded test machine (timing is the benchmarks' job).
+TEST_CONTROLLER_PARAMS = {'solver': 'ipopt', 'deadline': 0.08}
 
 
 def _test_domain() -> int:

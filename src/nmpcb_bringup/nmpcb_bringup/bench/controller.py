@@ -20,6 +20,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from nmpcb_bringup.bench.jobs import run_jobs
+from nmpcb_bringup.bench.timing import millisecond_stats
 from nmpcb_bringup.closed_loop import DubinsPlanner, run_closed_loop
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
@@ -83,13 +84,6 @@ def _crowd_job(job: Tuple[str, str, int]) -> dict:
             'min_clearance_m': record.min_clearance}
 
 
-def _stats(ms: List[float]) -> dict:
-    a = np.asarray(ms, dtype=float)
-    if a.size == 0:
-        return {'median_ms': float('nan'), 'p95_ms': float('nan'), 'max_ms': float('nan')}
-    return {'median_ms': float(np.median(a)), 'p95_ms': float(np.percentile(a, 95)), 'max_ms': float(a.max())}
-
-
 def _warm_caches(configs) -> None:
     """Compile the jit variants once in this process so that workers find them cached."""
     for formulation, solver in configs:
@@ -114,7 +108,7 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: Optional[int]
             steps = [ms for r in group for ms in r['step_ms']]
             ok = [r for r in group if r['success']]
             row = {'bench': 'controller', 'controller': f, 'solver': s, 'planner': 'dubins',
-                   'scenario': kind, **_stats(steps),
+                   'scenario': kind, **millisecond_stats(steps),
                    'mean_max_ms': float(np.mean([max(r['step_ms']) for r in ok])) if ok else float('nan'),
                    'controller_ms': float(np.mean([np.mean(r['step_ms']) for r in ok])) if ok else float('nan'),
                    'planner_ms': float(np.mean([np.mean(r['planner_ms']) for r in ok])) if ok else float('nan'),
@@ -125,7 +119,7 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: Optional[int]
                    'failures': sum(r['failures'] for r in group),
                    'unconverged': sum(r['unconverged'] for r in group),
                    'fallbacks': sum(r['fallbacks'] for r in group), 'runs': len(group)}
-            row.update({f'solve_{k}': v for k, v in _stats([ms for r in group for ms in r['solve_ms']]).items()})
+            row.update({f'solve_{k}': v for k, v in millisecond_stats([ms for r in group for ms in r['solve_ms']]).items()})
             if s == 'ipopt_default':
                 baseline[(f, kind)] = row['median_ms']
             rows.append(row)
@@ -137,9 +131,9 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: Optional[int]
                     key=lambda r: (r['solver'], r['obstacles'])):
         rows.append({'bench': 'controller', 'controller': r['controller'], 'solver': r['solver'],
                      'planner': 'dubins', 'scenario': 'crowd', 'obstacles': r['obstacles'],
-                     **_stats(r['step_ms']), 'failures': r['failures'],
+                     **millisecond_stats(r['step_ms']), 'failures': r['failures'],
                      'min_clearance_m': r['min_clearance_m'], 'success_rate': float(r['outcome'] == 'goal_reached'),
-                     'runs': 1, 'samples': len(r['step_ms'])})
+                     'runs': 1})
     return rows
 
 
@@ -186,14 +180,14 @@ def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[Lis
             for reason, n in r.fallbacks.items():
                 reasons[reason] = reasons.get(reason, 0) + n
         rows.append({'bench': 'controller_compare', 'config': label, 'controller': formulation, 'solver': solver,
-                     'planner': planner, 'scenario': 'square', **_stats(steps),
-                     **{f'solve_{k}': v for k, v in _stats(solves).items()},
+                     'planner': planner, 'scenario': 'square', **millisecond_stats(steps),
+                     **{f'solve_{k}': v for k, v in millisecond_stats(solves).items()},
                      'success_rate': float(np.mean([r.success for r in records])),
                      'collisions': sum(r.outcome == 'collision' for r in records),
                      'min_clearance_m': float(min(r.min_clearance for r in records)),
                      'failures': sum(r.failures for r in records), 'fallbacks': reasons,
                      'unconverged': sum(r.unconverged for r in records),
-                     'runs': len(records), 'samples': len(steps)})
+                     'runs': len(records)})
         print(f"{label}: median {rows[-1]['median_ms']:.2f} ms, max {rows[-1]['max_ms']:.1f} ms, "
               f"success {rows[-1]['success_rate']:.2f}, failures {rows[-1]['failures']}", file=sys.stderr, flush=True)
     base = next((r['median_ms'] for r in rows if r['config'] == 'mdd1 ipopt_default'), None)

@@ -8,7 +8,11 @@ import numpy as np
 
 
 def stats_ms(seconds: Sequence[float]) -> Dict[str, float]:
-    ms = np.asarray(seconds, dtype=float) * 1e3
+    return millisecond_stats(np.asarray(seconds, dtype=float) * 1e3)
+
+
+def millisecond_stats(ms: Sequence[float]) -> Dict[str, float]:
+    ms = np.asarray(ms, dtype=float)
     if ms.size == 0:
         return {'median_ms': float('nan'), 'p95_ms': float('nan'), 'max_ms': float('nan'), 'samples': 0}
     return {'median_ms': float(np.median(ms)), 'p95_ms': float(np.percentile(ms, 95)),
