@@ -60,11 +60,7 @@ def test_shipped_model_loads_and_is_small():
 
 def test_the_numpy_decoder_tick_follows_the_torch_decoder():
     model = load_checkpoint().model
-    generator = torch.Generator().manual_seed(1)
-    reference = torch.rand(1, 32, 4, generator=generator)
-    grid = (torch.rand(1, 50, 50, generator=generator) > 0.8).float()
-    goal = torch.rand(1, 4, generator=generator)
-    path = torch.rand(1, 12, 4, generator=generator)
+    reference, grid, goal, path = _inputs(batch=1, ticks=12)
     with torch.inference_mode():
         state, z = model.encode(reference, grid)
         expected, _ = model.decode(state, z, goal, path)

@@ -2,6 +2,8 @@
 
     nmpcb dataset --out data/planner --train 12000 --test 3000
     nmpcb train --data data/planner --out data/planner/run --epochs 60
+    nmpcb dataset --config robot_small --scale 0.2 --out data/planner_small   # the small car's
+
 
 Both are resumable: `dataset` skips shards already on disk (a larger --train adds shards),
 `train` continues from the run folder's last checkpoint."""
@@ -27,6 +29,10 @@ def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argpars
                                 help='every n-th seed is a line instance, the rest squares')
     dataset_parser.add_argument('--polygon-fraction', type=float, default=d.polygon_fraction,
                                 help='share of polygon obstacles (the rest circles)')
+    dataset_parser.add_argument('--config', default='sim_paper',
+                                help="the car (vehicle.*) and the expert's speed (planner.reference_speed) of this config")
+    dataset_parser.add_argument('--scale', type=float, default=d.scale,
+                                help="world size against the paper's; the expert's lengths scale with it")
     dataset_parser.set_defaults(func=run_dataset)
 
     # Training defaults come from TrainParams in run_train: importing it here would load torch
@@ -44,13 +50,26 @@ def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argpars
     train_parser.add_argument('--ship', default=None,
                               help='also write the best model to this .pt path (the packaged model)')
     train_parser.add_argument('--fresh', action='store_true', help='ignore an existing checkpoint')
+    train_parser.add_argument('--config', default='sim_paper',
+                              help="the car (vehicle.*) whose turning radius the reference encoding uses")
     train_parser.set_defaults(func=run_train)
 
 
+def _vehicle(config: str):
+    from nmpcb_bringup.graph import config_params, config_path
+    from nmpcb_sim.vehicle import VehicleParams
+    return config_params(config_path(config), VehicleParams, '/**', 'vehicle.')
+
+
 def run_dataset(args: argparse.Namespace) -> int:
+    from nmpcb_bringup.graph import config_params, config_path
     from nmpcb_planner.dataset import DatasetParams, generate
+    from nmpcb_planner.expert import ExpertParams
+    from nmpcb_planner.planner import PlannerParams
+    speed = config_params(config_path(args.config), PlannerParams, 'neural_dubins_planner', 'planner.').reference_speed
     params = DatasetParams(train=args.train, test=args.test, shard_size=args.shard_size, workers=args.workers,
-                           line_every=args.line_every, polygon_fraction=args.polygon_fraction)
+                           line_every=args.line_every, polygon_fraction=args.polygon_fraction, scale=args.scale,
+                           vehicle=_vehicle(args.config), expert=ExpertParams().scaled(args.scale, speed))
     try:
         summary = generate(Path(args.out), params)
     except KeyboardInterrupt:
@@ -66,7 +85,8 @@ def run_train(args: argparse.Namespace) -> int:
     from nmpcb_planner.training import TrainParams, train
     given = {'epochs': args.epochs, 'batch_size': args.batch_size, 'learning_rate': args.lr,
              'patience': args.patience, 'threads': args.threads}
-    params = TrainParams(limit=args.limit, **{k: v for k, v in given.items() if v is not None})
+    params = TrainParams(limit=args.limit, vehicle=_vehicle(args.config),
+                         **{k: v for k, v in given.items() if v is not None})
     if args.hidden is not None:
         params = replace(params, model=replace(ModelParams(), hidden=args.hidden))
     out = Path(args.out) if args.out else Path(args.data) / 'run'

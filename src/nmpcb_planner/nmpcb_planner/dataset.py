@@ -37,13 +37,14 @@ class DatasetParams:
     shard_size: int = 100
     line_every: int = 4                 # every 4th seed is a line instance, the rest squares
     polygon_fraction: float = 0.5       # share of polygon obstacles (the rest are circles)
+    scale: float = 1.0                  # world size against the paper's (the generators' scale)
     workers: int = 2
     expert: ExpertParams = field(default_factory=ExpertParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
 
 
 def instance_scenario(seed: int, params: DatasetParams) -> Scenario:
-    generator_params = GeneratorParams(polygon_fraction=params.polygon_fraction)
+    generator_params = GeneratorParams(scale=params.scale, polygon_fraction=params.polygon_fraction)
     if seed % params.line_every == params.line_every - 1:
         return generate_line(seed, generator_params)
     return generate_square(seed, generator_params)

@@ -52,6 +52,19 @@ class ExpertParams:
     physics_rate: float = 10.0         # simulator integration rate [Hz]: eq. (25) at the paper's 0.1 s
     min_clearance: float = 0.5         # keep only runs whose footprint stays this clear [m]
 
+    def scaled(self, scale: float, cruise_speed: float) -> 'ExpertParams':
+        """The same expert for a world (and car) `scale` times the paper's, driving at
+        `cruise_speed`: every length scaled, the speed floor and lateral acceleration with the
+        cruise speed (the same profile in the car's own terms)."""
+        speed_ratio = cruise_speed / self.cruise_speed
+        return replace(self, resolution=self.resolution * scale, inflation=self.inflation * scale,
+                       retry_inflations=tuple(r * scale for r in self.retry_inflations),
+                       preferred_clearance=self.preferred_clearance * scale,
+                       smoothing_window=self.smoothing_window * scale, path_step=self.path_step * scale,
+                       lookahead=self.lookahead * scale, cruise_speed=cruise_speed,
+                       lateral_accel=self.lateral_accel * speed_ratio ** 2 / scale,
+                       min_speed=self.min_speed * speed_ratio, min_clearance=self.min_clearance * scale)
+
 
 @dataclass
 class ExpertResult:

@@ -26,7 +26,8 @@ from nmpcb_planner.encoding import EncodingParams
 from nmpcb_planner.grid import GridParams
 
 POSE_FEATURES = 4        # x, y, cos(theta), sin(theta)
-SHIPPED_MODEL = 'neural_dubins.pt'
+SHIPPED_MODEL = 'neural_dubins.pt'          # for the paper's car (sim_paper.yaml)
+SHIPPED_SMALL_MODEL = 'neural_dubins_small.pt'   # for the 1/10 car (robot_small.yaml)
 
 DecoderState = Tuple[torch.Tensor, torch.Tensor]
 
@@ -146,12 +147,14 @@ def _encoding_from_dict(data: dict) -> EncodingParams:
 
 
 def load_checkpoint(path: Optional[Path] = None) -> Checkpoint:
-    """A checkpoint file, or the model shipped in the package when `path` is None or ''."""
-    if not path:
-        with importlib.resources.as_file(importlib.resources.files('nmpcb_planner') / 'models' / SHIPPED_MODEL) as f:
+    """A checkpoint file; a bare file name is one shipped in the package (models/), and None or
+    '' the one shipped for the paper's car."""
+    name = str(path) if path else SHIPPED_MODEL
+    if Path(name).name == name and not Path(name).is_file():
+        with importlib.resources.as_file(importlib.resources.files('nmpcb_planner') / 'models' / name) as f:
             payload = torch.load(f, map_location='cpu', weights_only=True)
     else:
-        payload = torch.load(Path(path), map_location='cpu', weights_only=True)
+        payload = torch.load(Path(name), map_location='cpu', weights_only=True)
     params = dict(payload['model_params'])
     params['channels'] = tuple(params['channels'])
     encoding = _encoding_from_dict(payload['encoding'])
