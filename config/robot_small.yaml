@@ -74,7 +74,7 @@ neural_dubins_planner:
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
     goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
     odom_jump_tolerance: 0.3       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
-    planner.model_path: ''         # model checkpoint (.pt); '' = the model shipped in the package
+    planner.model_path: neural_dubins_small.pt  # model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's)
     planner.reference_speed: 0.8   # m/s, cruise speed of the reference
     planner.goal_decel: 0.5        # m/s^2, deceleration of the reference into the goal
     planner.radius_factor: 1.2     # plans' Dubins turning radius, a multiple of the car's minimum

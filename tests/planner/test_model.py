@@ -1,10 +1,16 @@
+import dataclasses
 import importlib.resources
 
+import pytest
 import torch
 
+from nmpcb_bringup.graph import config_params, config_path
+
 from nmpcb_planner.encoding import EncodingParams
-from nmpcb_planner.model import (SHIPPED_MODEL, DecoderTick, ModelParams, NeuralDubinsModel, load_checkpoint,
-                                 save_checkpoint)
+from nmpcb_planner.model import (SHIPPED_MODEL, SHIPPED_SMALL_MODEL, DecoderTick, ModelParams, NeuralDubinsModel,
+                                 load_checkpoint, save_checkpoint)
+from nmpcb_planner.planner import PlannerParams
+from nmpcb_sim.vehicle import VehicleParams
 
 
 def _inputs(batch=3, ticks=7, cells=50):
@@ -49,13 +55,19 @@ def test_checkpoint_round_trip(tmp_path):
         assert torch.equal(loaded.model(*inputs), model(*inputs))
 
 
-def test_shipped_model_loads_and_is_small():
-    shipped = importlib.resources.files('nmpcb_planner') / 'models' / SHIPPED_MODEL
+@pytest.mark.parametrize('name, config', [(SHIPPED_MODEL, 'sim_paper'), (SHIPPED_SMALL_MODEL, 'robot_small')])
+def test_shipped_models_load_are_small_and_were_trained_for_their_configs_car(name, config):
+    shipped = importlib.resources.files('nmpcb_planner') / 'models' / name
     assert shipped.is_file()
     assert len(shipped.read_bytes()) < 2 * 1024 * 1024
-    checkpoint = load_checkpoint()
+    checkpoint = load_checkpoint(name)
     assert checkpoint.info['train_instances'] > 0
     assert not checkpoint.model.training
+    path = config_path(config)
+    assert checkpoint.info['vehicle'] == dataclasses.asdict(config_params(path, VehicleParams, '/**', 'vehicle.'))
+    # The config's planner loads this model.
+    model_path = config_params(path, PlannerParams, 'neural_dubins_planner', 'planner.').model_path
+    assert (model_path or SHIPPED_MODEL) == name
 
 
 def test_the_numpy_decoder_tick_follows_the_torch_decoder():

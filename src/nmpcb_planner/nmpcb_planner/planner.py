@@ -35,7 +35,7 @@ from nmpcb_sim.vehicle import VehicleParams
 
 @dataclass(frozen=True)
 class PlannerParams:
-    model_path: str = field(default='', metadata={'doc': "model checkpoint (.pt); '' = the model shipped in the package (unused by the baseline)"})
+    model_path: str = field(default='', metadata={'doc': "model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's; unused by the baseline)"})
     reference_speed: float = field(default=3.0, metadata={'doc': 'cruise speed of the reference [m/s]'})
     goal_decel: float = field(default=1.0, metadata={'doc': 'deceleration of the reference into the goal [m/s^2]'})
     radius_factor: float = field(default=1.2, metadata={'doc': "plans' Dubins turning radius, a multiple of the car's minimum"})
