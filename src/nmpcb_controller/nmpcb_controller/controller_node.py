@@ -93,8 +93,10 @@ class ControllerNode(Node):
                           if AckermannDriveStamped is not None and self.p.publish_drive else None)
         self._period = 1.0 / self.p.control_rate
         self._last_step = -math.inf
-        # Checked twice a period, so a missing scan delays a step by at most half a period.
-        self.create_timer(self._period / 2 if self.p.step_on_obstacles else self._period, self._on_timer)
+        # Checked several times a period, so a missing or late scan delays a step by at most
+        # 1 / _TIMER_CHECKS_PER_PERIOD of a period.
+        self.create_timer(self._period / _TIMER_CHECKS_PER_PERIOD if self.p.step_on_obstacles else self._period,
+                          self._on_timer)
 
     def _now(self) -> float:
         return self.inputs.now()
@@ -191,8 +193,11 @@ class ControllerNode(Node):
 
 
 # Without scans the timer keeps the control rate; slightly under one period so that timer
-# jitter does not turn a period into one and a half.
+# jitter does not add a check interval.
 _TIMER_STEP_FRACTION = 0.95
+# Four checks a period: with two, a late scan left gaps of up to 1.5 periods plus the step's own
+# time, 0.15-0.17 s at 10 Hz in the demo, and now and then past the driver's 0.2 s watchdog.
+_TIMER_CHECKS_PER_PERIOD = 4
 
 
 def main(args=None) -> None:

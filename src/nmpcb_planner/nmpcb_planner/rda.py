@@ -3,9 +3,8 @@ Autonomous Navigation in Cluttered Environments", IEEE RA-L 8(3), 2023), reimple
 published description on CasADi's QP interface.
 
 A receding-horizon MPC of the kinematic bicycle (linearised about the previous solution) tracks
-a reference path: by default a global path (A* around the obstacles in view, ending in a turn
-and a straight into the goal), as RDA runs as the local planner under a global one; or the
-obstacle-unaware Dubins curve to the goal pose. Collision avoidance is OBCA's: the car's true
+a given reference path: by default a global plan (A* around the obstacles in view, ending in a
+turn and a straight into the goal); or the obstacle-unaware Dubins curve to the goal pose. Collision avoidance is OBCA's: the car's true
 rectangle {p + R(theta) z : G z <= g} keeps a distance d_t from each obstacle {y : A y <= b}
 when there are lambda >= 0, mu >= 0 with
 
@@ -55,7 +54,7 @@ class RdaParams:
     horizon: int = field(default=10, metadata={'doc': 'receding horizon, steps'})
     dt: float = field(default=0.1, metadata={'doc': 'step of the model and of the plan [s]'})
     reference: str = field(default='global', metadata={
-        'doc': 'reference path: global (A* around the obstacles in view, as RDA runs under a global planner) | dubins (obstacle-unaware Dubins curve to the goal pose)'})
+        'doc': 'reference path: global (an A* plan around the obstacles in view) | dubins (obstacle-unaware Dubins curve to the goal pose)'})
     global_resolution: float = field(default=0.75, metadata={'doc': 'cell size of the global A* [m]'})
     global_inflation: float = field(default=1.5, metadata={'doc': 'the global path keeps the rear axle this far from obstacles where it can [m]'})
     global_margin: float = field(default=8.0, metadata={'doc': 'the global search covers the box around car and goal grown by this [m]'})
