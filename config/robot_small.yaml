@@ -114,7 +114,7 @@ rda_planner:
     odom_jump_tolerance: 0.3            # m; odometry moving farther than the car can drive plus this is a jump: the planner starts afresh
     horizon: 10                         # receding horizon, steps
     dt: 0.1                             # step of the model and of the plan [s]
-    reference: global                   # reference path: global (A* around the obstacles in view, as RDA runs under a global planner) | dubins (obstacle-unaware Dubins curve to the goal pose)
+    reference: global                   # reference path: global (an A* plan around the obstacles in view) | dubins (obstacle-unaware Dubins curve to the goal pose)
     global_resolution: 0.1              # cell size of the global A* [m]
     global_inflation: 0.3               # the global path keeps the rear axle this far from obstacles where it can [m]
     global_margin: 1.5                  # the global search covers the box around car and goal grown by this [m]
