@@ -11,6 +11,10 @@ from std_msgs.msg import String
 
 from nmpcb_bringup.testing import Graph
 
+# The scripted driver here is a test loop, not a 10 Hz controller: the sim's watchdog and the
+# check allow it longer gaps.
+SCRIPT_WATCHDOG_S = 0.5
+
 SCENARIO = """
 name: wall_at_20
 bounds: [-50, -50, 80, 50]
@@ -29,7 +33,8 @@ def record_scripted_drive(tmp_path, goal_x: float, stop_at_x: float):
     bag = tmp_path / 'bag'
     with Graph() as graph:
         graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={'output': str(bag)})
-        graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': str(scenario)})
+        graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
+                    params={'scenario': str(scenario), 'sim.command_timeout': SCRIPT_WATCHDOG_S})
         graph.wait_for('odom', Odometry, timeout=20)
         time.sleep(2.0)   # the recorder discovers the sim's topics
         pub = graph.publisher('cmd_vel', TwistStamped)
@@ -51,9 +56,9 @@ def record_scripted_drive(tmp_path, goal_x: float, stop_at_x: float):
 
 
 def run_check(bag, out):
-    # The scripted driver here is a test loop, not a 10 Hz controller: allow it longer gaps.
     return subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'check', str(bag), '--out', str(out),
-                           '--control-rate', '5', '--watchdog', '0.5'], capture_output=True, text=True, timeout=120)
+                           '--control-rate', '5', '--watchdog', str(SCRIPT_WATCHDOG_S)],
+                          capture_output=True, text=True, timeout=120)
 
 
 @pytest.mark.slow

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from nmpcb_bringup.check import CheckLimits, RunRecord, check_run, plot_run, vehicle_from_config
+from nmpcb_bringup.check import CheckLimits, RunRecord, check_run, load_run, plot_run, vehicle_from_config
 from nmpcb_bringup.graph import config_path
 from nmpcb_sim.geometry import ConvexPolygon
 
@@ -54,6 +54,18 @@ def test_gaps_in_control_limits_and_goal_are_reported():
     assert len(result['failures']) == 3
 
 
+def test_the_drivers_own_watchdog_count_decides_where_the_bag_has_it():
+    run = straight_run(10.0)
+    run.commands = np.delete(run.commands, [10, 11, 12], axis=0)
+    run.driver_values = {'watchdog_stops': '0'}
+    result = check_run(run, CAR)
+    assert result['passed'], result['failures']
+    assert result['watchdog_gaps'] == 1 and result['driver_watchdog_stops'] == 0
+    run.driver_values = {'watchdog_stops': '2'}
+    result = check_run(run, CAR)
+    assert result['failures'] == ["the driver's watchdog braked 2 times (longest command gap 0.400 s)"]
+
+
 def test_plots_are_written(tmp_path):
     paths = plot_run(straight_run(10.0), CAR, tmp_path)
     assert [p.name for p in paths] == ['trajectory.png', 'computation_time.png']
@@ -67,3 +79,34 @@ def test_scan_to_command_latency_runs_from_the_scan_stamp_to_the_next_command():
     run.obstacle_stamps = np.column_stack([scans + 0.015, scans])
     result = check_run(run, CAR)
     assert result['scan_to_command_ms']['median'] == pytest.approx(80.0, abs=1e-6)
+
+
+def write_commands_bag(folder, stamped: bool):
+    """Commands sent every 0.1 s (their stamps) but received by the recorder with a 0.5 s hole
+    and then in a burst, as when the recorder falls behind."""
+    from geometry_msgs.msg import Twist, TwistStamped
+    from rclpy.serialization import serialize_message
+    from nmpcb_bringup.bag.definitions import message_definition, type_hash
+    from nmpcb_bringup.bag.qos import RecordedQos
+    from nmpcb_bringup.bag.writer import BagWriter, TopicSpec
+    type_name = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
+    writer = BagWriter(folder)
+    writer.add_topic(TopicSpec('/cmd_vel', type_name, message_definition(type_name), (RecordedQos(),),
+                               type_hash(type_name)))
+    start_ns, period_ns = 1_700_000_000_000_000_000, 100_000_000
+    for i in range(30):
+        sent = start_ns + i * period_ns
+        received = max(sent, start_ns + 15 * period_ns) if 10 <= i < 15 else sent
+        msg = TwistStamped() if stamped else Twist()
+        if stamped:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sent, 1_000_000_000)
+        writer.write('/cmd_vel', serialize_message(msg), received + 1_000_000)
+    writer.close()
+
+
+@pytest.mark.parametrize('stamped, gap', [(True, 0.1), (False, 0.6)])
+def test_command_gaps_are_timed_by_the_send_stamp_where_there_is_one(tmp_path, stamped, gap):
+    write_commands_bag(tmp_path / 'bag', stamped)
+    record = load_run(tmp_path / 'bag')
+    assert len(record.commands) == 30
+    assert np.diff(record.commands[:, 0]).max() == pytest.approx(gap, abs=1e-6)

@@ -5,6 +5,11 @@ along the recorded odometry against the ground-truth obstacles when the sim reco
 (`sim/ground_truth`), else against what perception published at the time (`obstacles`); the
 goal from `goal_pose`; the control rate from `cmd_vel`; solve times and fallbacks from the
 controller's `diagnostics`; command limits from `cmd_vel`.
+
+Command times are when the controller sent them (the TwistStamped stamp), not when the recorder
+received them: a recorder that falls behind must not show up as a gap in control. Whether the
+driver's watchdog braked is the driver's own count (`watchdog_stops` in the sim's diagnostics)
+where the bag has it; otherwise it is estimated from the gaps between commands.
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from nmpcb_sim.geometry import ConvexPolygon, clearance
 from nmpcb_sim.vehicle import VehicleParams
 
 CONTROLLER_NODE = 'mpc_controller'
+DRIVER_NODE = 'ackermann_sim'
 TOPICS = ['odom', 'cmd_vel', 'sim/ground_truth', 'obstacles', 'goal_pose', 'plan', 'sim/status',
           'diagnostics']
 
@@ -28,7 +34,7 @@ class RunRecord:
     """What a bag says about a run, as plain arrays (times in seconds from the bag's start)."""
 
     odom: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))        # t, x, y, yaw, v
-    commands: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # t, v, yaw rate
+    commands: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # t sent, v, yaw rate
     ground_truth: List[ConvexPolygon] = field(default_factory=list)
     perceived: List[Tuple[float, List[ConvexPolygon]]] = field(default_factory=list)
     # When each obstacle set arrived, and the stamp of the scan it came from.
@@ -38,6 +44,7 @@ class RunRecord:
     sim_outcome: Optional[str] = None
     solve_times: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # t, seconds
     controller_values: Dict[str, str] = field(default_factory=dict)
+    driver_values: Dict[str, str] = field(default_factory=dict)
     problems: List[str] = field(default_factory=list)
 
 
@@ -54,6 +61,15 @@ class CheckLimits:
 
 def _diag_values(msg) -> Dict[str, Dict[str, str]]:
     return {s.name.split('/')[-1]: {kv.key: kv.value for kv in s.values} for s in msg.status}
+
+
+def _sent_time(msg, t0_ns: int) -> Optional[float]:
+    """A stamped command's send time in seconds from the bag's start; None when unstamped."""
+    from nmpcb_sim.msgconv import stamp_to_seconds
+    header = getattr(msg, 'header', None)
+    if header is None or (header.stamp.sec == 0 and header.stamp.nanosec == 0):
+        return None
+    return stamp_to_seconds(header.stamp) - t0_ns * 1e-9
 
 
 def load_run(bag_path: Path) -> RunRecord:
@@ -76,7 +92,8 @@ def load_run(bag_path: Path) -> RunRecord:
                          msg.twist.twist.linear.x])
         elif topic == 'cmd_vel':
             twist = getattr(msg, 'twist', msg)
-            commands.append([t, twist.linear.x, twist.angular.z])
+            sent = _sent_time(msg, t0)
+            commands.append([t if sent is None else sent, twist.linear.x, twist.angular.z])
         elif topic == 'sim/ground_truth':
             record.ground_truth = [p for _, p in markers_to_polygons(msg)[0]]
         elif topic == 'obstacles':
@@ -92,13 +109,15 @@ def load_run(bag_path: Path) -> RunRecord:
         elif topic == 'sim/status':
             record.sim_outcome = msg.data
         elif topic == 'diagnostics':
-            values = _diag_values(msg).get(CONTROLLER_NODE)
+            by_node = _diag_values(msg)
+            values = by_node.get(CONTROLLER_NODE)
             if values is not None:
                 record.controller_values = values
                 if 'solve_time_ms' in values:
                     solve_times.append([t, float(values['solve_time_ms']) * 1e-3])
+            record.driver_values = by_node.get(DRIVER_NODE, record.driver_values)
     record.odom = np.array(odom).reshape(-1, 5)
-    record.commands = np.array(commands).reshape(-1, 3)
+    record.commands = np.array(sorted(commands)).reshape(-1, 3)
     record.solve_times = np.array(solve_times).reshape(-1, 2)
     record.obstacle_stamps = np.array(obstacle_stamps).reshape(-1, 2)
     record.problems = list(bag.problems)
@@ -175,7 +194,13 @@ def check_run(record: RunRecord, vehicle: VehicleParams, limits: CheckLimits = C
         result['max_command_gap_s'] = float(gaps.max())
         result['missed_cycles'] = int(np.sum(np.floor(gaps / period + 0.5) - 1).clip(min=0))
         result['watchdog_gaps'] = int(np.sum(gaps > limits.watchdog))
-        if result['watchdog_gaps']:
+        driver_stops = record.driver_values.get('watchdog_stops', '')
+        if driver_stops.isdigit():
+            result['driver_watchdog_stops'] = int(driver_stops)
+            if int(driver_stops):
+                failures.append(f"the driver's watchdog braked {driver_stops} times "
+                                f'(longest command gap {gaps.max():.3f} s)')
+        elif result['watchdog_gaps']:
             failures.append(f'{result["watchdog_gaps"]} command gaps longer than the {limits.watchdog} s '
                             f'watchdog (longest {gaps.max():.3f} s)')
         speed, yaw_rate = cmds[:, 1], cmds[:, 2]
@@ -288,7 +313,8 @@ def vehicle_from_config(config_file: Path) -> VehicleParams:
 
 def summary_lines(result: dict) -> Sequence[str]:
     keys = ['passed', 'goal_reached', 'closest_to_goal_m', 'final_distance_to_goal_m', 'collision', 'min_clearance_m',
-            'obstacles_source', 'control_rate_hz', 'max_command_gap_s', 'missed_cycles', 'solve_ms',
+            'obstacles_source', 'control_rate_hz', 'max_command_gap_s', 'missed_cycles',
+            'driver_watchdog_stops', 'solve_ms',
             'scan_to_command_ms',
             'fallbacks', 'limit_violations', 'sim_outcome']
     lines = [f'{k}: {result[k]}' for k in keys if k in result]

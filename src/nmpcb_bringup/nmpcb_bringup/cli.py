@@ -159,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--out', help='where check.json and the plots go (default: BAG/check)')
     check.add_argument('--goal-tolerance', type=float, default=1.0, help='m')
     check.add_argument('--control-rate', type=float, default=10.0, help='Hz the controller should run at')
-    check.add_argument('--watchdog', type=float, default=0.2, help='s: command gaps longer than this fail')
+    check.add_argument('--watchdog', type=float, default=0.2,
+                       help="s: the driver's watchdog; where the bag has no stop count of the driver's own, "
+                            'command gaps longer than this fail')
     check.add_argument('--min-clearance', type=float, default=0.0, help='m of clearance required')
     check.add_argument('--no-plots', action='store_true')
     check.set_defaults(func=_cmd_check)
