@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, crashed, ros_environment
 
@@ -28,6 +29,19 @@ def test_logs_are_prefixed_and_all_children_stop_together():
         codes = group.stop()
     assert crashed(codes) == {}
     assert any(line.startswith('[ackermann_sim] ') for line in out.getvalue().splitlines())
+
+
+def test_a_background_node_runs_at_a_lower_priority_than_the_rest():
+    from nmpcb_bringup.graph import RECORDER, RECORDER_NICENESS, GraphChoice, build_graph, config_path
+    specs = {s.name: s for s in build_graph(GraphChoice(config_path('sim_paper'), record_dir=Path('bag')), True)}
+    assert specs[RECORDER].niceness == RECORDER_NICENESS > 0
+    assert all(s.niceness == 0 for name, s in specs.items() if name != RECORDER)
+    with ProcessGroup(ros_environment(domain_id=6), output=io.StringIO()) as group:
+        plain = group.start(NodeSpec('ackermann_sim', 'nmpcb_sim.sim_node'))
+        background = group.start(NodeSpec('dubins_planner', 'nmpcb_planner.dubins_node', niceness=RECORDER_NICENESS))
+        assert os.getpriority(os.PRIO_PROCESS, background.pid) - os.getpriority(os.PRIO_PROCESS, plain.pid) \
+            == RECORDER_NICENESS
+        group.stop()
 
 
 def test_a_dying_child_ends_the_wait():

@@ -209,6 +209,9 @@ def test_recording_is_off_by_default_and_writes_where_asked(fake_launch, tmp_pat
     assert 'mcap_recorder' not in by_name(launched('sim.launch.py'))
     recorder = by_name(launched('sim.launch.py', record='true', record_output=str(tmp_path / 'bag')))['mcap_recorder']
     assert per_run_parameters(recorder)['output'] == str(tmp_path / 'bag')
+    assert recorder.prefix == f'nice -n {graph.RECORDER_NICENESS}'
+    assert all(node.prefix is None for name, node in by_name(launched('sim.launch.py', record='true')).items()
+               if name != 'mcap_recorder')
     dated = by_name(launched('robot.launch.py', record='true'))['mcap_recorder']
     assert per_run_parameters(dated)['output'].startswith('rosbag2_')
 

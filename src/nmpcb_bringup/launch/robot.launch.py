@@ -121,7 +121,7 @@ def graph_nodes(context, with_sim: bool) -> List[Node]:
         parameters.append(per_run)
         nodes.append(Node(package=package_of(spec), executable=executable_of(spec), name=spec.name,
                           namespace=namespace, parameters=parameters, remappings=remappings,
-                          output='screen'))
+                          prefix=f'nice -n {spec.niceness}' if spec.niceness else None, output='screen'))
     return nodes
 
 

@@ -23,6 +23,11 @@ MODULES = {
     CONTROLLER: 'nmpcb_controller.controller_node',
     RECORDER: 'nmpcb_bringup.recorder_node',
 }
+# The recorder buffers (subscription depth) and is not on the way to a command: when the cores
+# are busy it waits, not the controller. nice 10 gives it about a tenth of a nice-0 process's
+# CPU share under contention and all of an idle core.
+RECORDER_NICENESS = 10
+
 PLANNERS = {
     'neural_dubins': ('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node'),
     'dubins': ('dubins_planner', 'nmpcb_planner.dubins_node'),
@@ -95,5 +100,6 @@ def build_graph(choice: GraphChoice, with_sim: bool) -> List[NodeSpec]:
     specs.append(NodeSpec(planner_name, planner_module, choice.config))
     specs.append(NodeSpec(CONTROLLER, MODULES[CONTROLLER], choice.config, formulation_overrides(choice.controller)))
     if choice.record_dir is not None:
-        specs.append(NodeSpec(RECORDER, MODULES[RECORDER], choice.config, {'output': str(choice.record_dir)}))
+        specs.append(NodeSpec(RECORDER, MODULES[RECORDER], choice.config, {'output': str(choice.record_dir)},
+                              niceness=RECORDER_NICENESS))
     return [s for s in specs if available(s.module)]

@@ -46,6 +46,9 @@ class NodeSpec:
     parameters: Dict[str, object] = field(default_factory=dict)
     remappings: Dict[str, str] = field(default_factory=dict)
     namespace: str = ''
+    # Added to the process's nice value: a background node (the recorder) then yields the CPU
+    # to the sensing-planning-control chain when the cores are busy.
+    niceness: int = 0
 
     def command(self, overrides_dir: Path) -> List[str]:
         """The node's command line. Per-run parameters go into a second parameter file under
@@ -64,9 +67,13 @@ class NodeSpec:
         return cmd
 
 
-def _die_with_parent() -> None:
-    libc = ctypes.CDLL('libc.so.6', use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+def _child_setup(niceness: int) -> Callable[[], None]:
+    def setup() -> None:
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)   # die with the launcher
+        if niceness:
+            os.nice(niceness)
+    return setup
 
 
 class ProcessGroup:
@@ -93,7 +100,7 @@ class ProcessGroup:
             raise ValueError(f'node {spec.name!r} already started')
         proc = subprocess.Popen(spec.command(Path(self._overrides_dir.name)), env=self.env, stdin=subprocess.DEVNULL,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                bufsize=1, preexec_fn=_die_with_parent, start_new_session=True)
+                                bufsize=1, preexec_fn=_child_setup(spec.niceness), start_new_session=True)
         self.processes[spec.name] = proc
         log_file = open(self.log_dir / f'{spec.name}.log', 'w') if self.log_dir else None
         thread = threading.Thread(target=self._pump, args=(spec.name, proc, log_file), daemon=True)

@@ -23,6 +23,10 @@ from mcap.writer import CompressionType, Writer
 
 from nmpcb_bringup.bag.qos import RecordedQos, qos_dicts, serialize_offered_qos
 
+# metadata.yaml is rewritten on every flush: libyaml's emitter (same text) takes a fifth of the
+# pure-Python one's time, which a recorder beside the control loop should not spend.
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
 METADATA_VERSION = 9
 COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
                 'lz4': CompressionType.LZ4}
@@ -239,8 +243,8 @@ class BagWriter:
     def write_metadata(self) -> None:
         """Rewrite metadata.yaml atomically (write a temporary file, then rename), so a crash
         leaves either the previous or the new one, never half of one."""
-        text = yaml.safe_dump({'rosbag2_bagfile_information': self.bag_metadata()},
-                              sort_keys=False, default_flow_style=False)
+        text = yaml.dump({'rosbag2_bagfile_information': self.bag_metadata()}, Dumper=_YAML_DUMPER,
+                         sort_keys=False, default_flow_style=False)
         target = self.folder / 'metadata.yaml'
         temporary = self.folder / '.metadata.yaml.tmp'
 
@@ -317,8 +321,8 @@ class BagWriter:
         self._file = None
         stats = self._files[-1]
         try:
-            record = yaml.safe_dump(self.bag_metadata(), sort_keys=False,
-                                    default_flow_style=False)
+            record = yaml.dump(self.bag_metadata(), Dumper=_YAML_DUMPER, sort_keys=False,
+                               default_flow_style=False)
             self._guard(lambda: f.mcap.add_metadata('rosbag2', {'serialized_metadata': record}),
                         self.folder / stats.path)
             self._guard(f.mcap.finish, self.folder / stats.path)
