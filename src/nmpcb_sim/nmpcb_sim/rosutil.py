@@ -5,6 +5,7 @@ Node modules import this; the pure cores never do."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import signal
 import threading
@@ -230,6 +231,11 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
     node = None
     try:
         node = factory()
+        # What the node built at start-up (network, solver, messages' classes) lives as long as
+        # the process: frozen, the collector stops walking it. A full collection otherwise takes
+        # ~95 ms in the planner (180,000 objects with torch), a stall in the control chain.
+        gc.collect()
+        gc.freeze()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
