@@ -177,7 +177,7 @@ mpc_controller:
     clearance_margin: 0.3               # distance the true footprint keeps from obstacles [m]
     inclusion_radius: 0.0               # D_safe: obstacles nearer than this enter the OCP [m]; 0 = auto: braking distance + horizon reach + footprint + margin
     max_obstacles: 3                    # most obstacle slots in the OCP: the nearest ones in range enter
-    facets_per_obstacle: 4              # halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)
+    facets_per_obstacle: 3              # halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)
     circle_sides: 8                     # sides of the circumscribed polygon that stands for a circle
     footprint_discs: 2                  # mdd1/mpc_dcbf: discs along the car axis covering the rectangle
     dual_bound: 10.0                    # upper bound of the dual variables (keeps unused rows bounded)

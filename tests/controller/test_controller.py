@@ -75,7 +75,8 @@ def test_one_solve_keeps_the_footprint_the_margin_off_a_polygon_across_the_refer
     for x, y, _, theta in out.horizon[1:params.cbf_horizon + 1]:
         gap = clearance(VEHICLE.footprint(x, y, theta), [wall])
         assert gap >= params.clearance_margin - 1e-3
-    assert out.horizon[-1, 2] < 3.0 - 0.1      # the DCBF decay makes it slow down
+    free = MpcController(params, VEHICLE).step(np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference(), [], now=0.0)
+    assert out.horizon[-1, 2] < free.horizon[-1, 2] - 0.05     # the DCBF decay makes it slow down
 
 
 def test_with_more_obstacles_than_slots_the_one_the_plan_drives_towards_enters():

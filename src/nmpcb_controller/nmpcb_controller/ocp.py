@@ -76,7 +76,7 @@ class MpcParams:
     inclusion_radius: float = field(default=0.0, metadata={
         'doc': "D_safe: obstacles nearer than this enter the OCP [m]; 0 = auto: braking distance + horizon reach + footprint + margin"})
     max_obstacles: int = field(default=3, metadata={'doc': 'most obstacle slots in the OCP: the nearest ones in range enter'})
-    facets_per_obstacle: int = field(default=4, metadata={'doc': 'halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)'})
+    facets_per_obstacle: int = field(default=3, metadata={'doc': 'halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)'})
     circle_sides: int = field(default=8, metadata={'doc': 'sides of the circumscribed polygon that stands for a circle'})
     footprint_discs: int = field(default=2, metadata={'doc': 'mdd1/mpc_dcbf: discs along the car axis covering the rectangle'})
     dual_bound: float = field(default=10.0, metadata={'doc': 'upper bound of the dual variables (keeps unused rows bounded)'})
