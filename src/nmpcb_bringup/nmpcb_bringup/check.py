@@ -63,15 +63,6 @@ def _diag_values(msg) -> Dict[str, Dict[str, str]]:
     return {s.name.split('/')[-1]: {kv.key: kv.value for kv in s.values} for s in msg.status}
 
 
-def _sent_time(msg, t0_ns: int) -> Optional[float]:
-    """A stamped command's send time in seconds from the bag's start; None when unstamped."""
-    from nmpcb_sim.msgconv import stamp_to_seconds
-    header = getattr(msg, 'header', None)
-    if header is None or (header.stamp.sec == 0 and header.stamp.nanosec == 0):
-        return None
-    return stamp_to_seconds(header.stamp) - t0_ns * 1e-9
-
-
 def load_run(bag_path: Path) -> RunRecord:
     """Read a bag (folder or lone .mcap) into a RunRecord; BagError on a bag that cannot be read."""
     from nmpcb_bringup.bag.reader import Bag
@@ -92,8 +83,10 @@ def load_run(bag_path: Path) -> RunRecord:
                          msg.twist.twist.linear.x])
         elif topic == 'cmd_vel':
             twist = getattr(msg, 'twist', msg)
-            sent = _sent_time(msg, t0)
-            commands.append([t if sent is None else sent, twist.linear.x, twist.angular.z])
+            header = getattr(msg, 'header', None)     # TwistStamped: when the controller sent it
+            stamped = header is not None and (header.stamp.sec or header.stamp.nanosec)
+            sent = stamp_to_seconds(header.stamp) - t0 * 1e-9 if stamped else t
+            commands.append([sent, twist.linear.x, twist.angular.z])
         elif topic == 'sim/ground_truth':
             record.ground_truth = [p for _, p in markers_to_polygons(msg)[0]]
         elif topic == 'obstacles':
