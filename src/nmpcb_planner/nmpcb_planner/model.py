@@ -94,17 +94,17 @@ class DecoderTick:
         self._bias = (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach().double().numpy()
         self._w_head = head.weight.detach().double().numpy()
         self._b_head = head.bias.detach().double().numpy()
-        self._fixed = POSE_FEATURES        # trailing inputs that change every tick: the pose
+        self._pose_inputs = POSE_FEATURES   # trailing inputs that change every tick: the pose
         self._conditioned = self._bias
 
     def condition(self, z: np.ndarray, goal: np.ndarray) -> None:
         """Z (F,) and the goal's features (4,) for the ticks that follow."""
-        self._conditioned = self._w_input[:, :-self._fixed] @ np.concatenate([z, goal]) + self._bias
+        self._conditioned = self._w_input[:, :-self._pose_inputs] @ np.concatenate([z, goal]) + self._bias
 
     def __call__(self, state: Tuple[np.ndarray, np.ndarray], pose: np.ndarray):
         """(output (4,), state after the tick) from state (h, c) and the pose's features (4,)."""
         h, c = state
-        gates = self._conditioned + self._w_input[:, -self._fixed:] @ pose + self._w_hidden @ h
+        gates = self._conditioned + self._w_input[:, -self._pose_inputs:] @ pose + self._w_hidden @ h
         i, f, g, o = np.split(gates, 4)
         c = c / (1.0 + np.exp(-f)) + np.tanh(g) / (1.0 + np.exp(-i))
         h = np.tanh(c) / (1.0 + np.exp(-o))

@@ -188,11 +188,12 @@ class NeuralDubinsPlanner:
         if key != self._obstacle_key:     # the same obstacles draw the same grid
             grid = rasterize(obstacles, self._frame, enc.grid)
             self._obstacle_key = key
-            if grid.tobytes() != self._grid_bytes:      # an unchanged grid keeps its feature Z
+            grid_bytes = grid.tobytes()
+            if grid_bytes != self._grid_bytes:      # an unchanged grid keeps its feature Z
                 with torch.inference_mode():
                     z = self.checkpoint.model.encode_grid(torch.from_numpy(grid)[None])
                 self._tick.condition(z[0].double().numpy(), self._goal_features)
-                self._grid_bytes = grid.tobytes()
+                self._grid_bytes = grid_bytes
         out, state = self._tick(self._state, current)
         self._since_tick += float(np.hypot(*(pose[:2] - self._last_xy)))
         self._last_xy = pose[:2].copy()

@@ -553,13 +553,13 @@ class RdaPlanner:
             offset[m] = (n @ poly.vertices.T).max(axis=1)
             reach = np.einsum('tk,tvk->tv', n, corners)
             nearest = np.argmin(reach, axis=1)
-            support[m] = np.einsum('tk,tk->t', n, pos) - reach[np.arange(N), nearest]
+            nearest_reach = reach[np.arange(N), nearest]
+            support[m] = np.einsum('tk,tk->t', n, pos) - nearest_reach
             # How the support moves as the car turns about the rear axle (its nearest corner).
             turned = np.einsum('tij,tj->ti', rotation, self.corners[nearest][:, ::-1] * [-1.0, 1.0])
             support_rate[m] = -np.einsum('tk,tk->t', n, turned)
             g_mu[m] = -np.einsum('tji,tj->ti', rotation, n)
-            separation = np.einsum('tk,tk->t', n, pos) - offset[m] - support[m]
-            coupled[m] = separation < self.params.coupling_range
+            coupled[m] = nearest_reach - offset[m] < self.params.coupling_range     # the separation
         return {'normal': normal, 'offset': offset, 'support': support, 'support_rate': support_rate,
                 'g_mu': g_mu, 'coupled': coupled}
 
