@@ -210,23 +210,20 @@ def test_iteration_limit_counts_as_failure_and_never_reaches_the_car():
 
 
 class _ReportsUnconverged:
-    """A solver whose result is as computed but whose stats say it did not converge."""
+    """Solver stats that say the solve did not converge, whatever it computed."""
 
-    def __init__(self, solver):
-        self._solver = solver
-
-    def __call__(self, **kwargs):
-        return self._solver(**kwargs)
+    def __init__(self, buffer):
+        self._buffer = buffer
 
     def stats(self):
-        return {**self._solver.stats(), 'success': False, 'return_status': 'stopped'}
+        return {**self._buffer.stats(), 'success': False, 'return_status': 'stopped'}
 
 
 @pytest.mark.parametrize('tolerance', [1e-4, 0.0])
 def test_an_unconverged_solve_is_used_only_when_its_iterate_is_feasible(tolerance):
     controller = MpcController(MpcParams(solver='ipopt', deadline=1.0, feasible_tolerance=tolerance), VEHICLE)
     for problem in controller.problems:
-        problem._solver = _ReportsUnconverged(problem._solver)
+        problem._buffer = _ReportsUnconverged(problem._buffer)
     out = controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference(),
                           [ConvexPolygon.rectangle(9.0, 0.0, 1.0, 6.0)], now=0.0)
     if tolerance:
