@@ -9,7 +9,7 @@ from nmpcb_controller.controller import (MpcController, PackedPolygons, clear_of
                                          stopping_arc)
 from nmpcb_controller.ocp import Cover, MpcParams
 from nmpcb_sim.geometry import Circle, ConvexPolygon, clearance
-from nmpcb_sim.scenario import Scenario
+from nmpcb_sim.scenario import Scenario, generate_line
 from nmpcb_sim.vehicle import VehicleParams, bicycle_step
 
 VEHICLE = VehicleParams()
@@ -136,6 +136,36 @@ def test_late_solves_on_a_loaded_computer_never_end_in_contact(first_late_step):
     assert record.min_clearance > 0.0
     assert record.outcome == 'goal_reached'
     assert record.fallbacks['late'] == 12 and 'no_clear_stop' not in record.fallbacks
+
+
+# Steps whose solve missed its deadline in a loaded bench run (`nmpcb bench controller`, MPC-DCBF
+# with the tuned IPOPT, line seed 15) that ended in a collision.
+LOADED_BENCH_LATE_STEPS = [0, 1, 16, 21, 144, 173, 178, 179, 180, 181, 182, 183, 227, 250, 251, 252, 253, 254,
+                           255, 256, 257, 258, 259, 260, 261, 262]
+
+
+def test_once_braking_the_car_keeps_braking_with_its_steering_until_a_solve_is_used():
+    """A braking command carries no steering (standstill as the speed), so the car keeps the one
+    it has; and a plan's later inputs assume the car followed its earlier ones. The controller
+    used to resume the plan after braking and to brake with another steering than the car's:
+    in this run, made deterministic from a loaded bench run, it re-accelerated into a turn its
+    rate-limited steering could not follow, and hit an obstacle at 26.3 s."""
+    controller = MpcController(MpcParams(formulation='mpc_dcbf', solver='ipopt', deadline=5.0), VEHICLE)
+    outputs = []
+    step = controller.step
+
+    def recording(*args, **kwargs):
+        outputs.append(step(*args, **kwargs))
+        return outputs[-1]
+    controller.step = recording
+    record = run_closed_loop(generate_line(15), VEHICLE, controller, DubinsPlanner(VEHICLE),
+                             deadline_trips=LOADED_BENCH_LATE_STEPS)
+    assert record.min_clearance > controller.params.stop_margin
+    assert 'no_clear_stop' not in record.fallbacks
+    braking = [(before, out) for before, out in zip(outputs, outputs[1:])
+               if out.fallback and before.fallback and before.speed == 0.0]
+    assert braking
+    assert all(out.speed == 0.0 and out.accel <= 0.0 and out.steer == before.steer for before, out in braking)
 
 
 def test_a_last_command_is_held_for_the_watchdog_then_the_car_brakes_with_its_steering():

@@ -443,8 +443,8 @@ class MpcController:
     def _fallback(self, state, now, reason, checked: np.ndarray, allow_plan=True, status='',
                   solve_time=0.0, iterations=0, obstacles=0) -> ControlOutput:
         """The certified stop from the state the car is in: the rest of its plan part if that
-        still checks clear, else full braking with the first steering whose stop checks clear
-        (the one held, the stop's, straight); with none clear, the held one (counted)."""
+        still checks clear, else full braking with the steering held (counted `no_clear_stop`
+        when even that stop does not check clear). Once braking, the plan part is given up."""
         p, veh = self.params, self.vehicle
         self.fallbacks[reason] += 1
         stop = self._stop if allow_plan else None
@@ -460,15 +460,16 @@ class MpcController:
                     return self._command(rest[0], state, horizon, status or reason, solve_time,
                                          iterations, reason, obstacles, now)
         self.fallbacks['brake'] += 1
-        held = float(self._previous_input[1])
-        candidates = [held] + ([stop.steer_hold] if stop is not None else []) + [0.0]
-        steer = next((c for c in candidates
-                      if clear_of(veh, stopping_arc(veh, state, c, p.stop_check_spacing), self._packed, checked,
-                                     p.stop_margin)),
-                     None)
-        if steer is None:
+        # The plan's later inputs were made for the car having followed its earlier ones; once
+        # it brakes instead, replaying them would accelerate it again, with steering jumps its
+        # rate-limited steering cannot make.
+        self._stop = None
+        # Braking commands carry standstill as the speed, and cmd_vel no steering at standstill:
+        # the car keeps the steering it has, so its stop is checked with that one.
+        steer = float(self._previous_input[1])
+        if not clear_of(veh, stopping_arc(veh, state, steer, p.stop_check_spacing), self._packed, checked,
+                        p.stop_margin):
             self.fallbacks['no_clear_stop'] += 1
-            steer = held
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)
         return self._command(np.array([accel, steer]), state, horizon, status or reason, solve_time,
