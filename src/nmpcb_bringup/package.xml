@@ -3,19 +3,21 @@
 <package format="3">
   <name>nmpcb_bringup</name>
   <version>0.1.0</version>
-  <description>The nmpcb command, launch files, MCAP recorder/replayer, offline checker and benchmarks</description>
+  <description>The nmpcb command, the launcher and graph table, launch files and configs</description>
   <maintainer email="nmpcb@example.com">nmpcb developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>nmpcb_sim</exec_depend>
-  <exec_depend>nmpcb_controller</exec_depend>
+  <exec_depend>nmpcb_common</exec_depend>
   <exec_depend>nmpcb_perception</exec_depend>
   <exec_depend>nmpcb_planner</exec_depend>
+  <exec_depend>nmpcb_controller</exec_depend>
+  <exec_depend>nmpcb_bag</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- nmpcb_sim (sim.launch.py, nmpcb demo) and nmpcb_evaluation (nmpcb bench, dataset) are
+       used when installed; the robot needs neither. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -19,14 +19,11 @@ setup(
     zip_safe=False,
     maintainer='nmpcb developers',
     maintainer_email='nmpcb@example.com',
-    description='The nmpcb command, launch files, MCAP recorder/replayer, offline checker and benchmarks',
+    description='The nmpcb command, the launcher and graph table, launch files and configs',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'nmpcb = nmpcb_bringup.cli:main',
-            'mcap_recorder = nmpcb_bringup.recorder_node:main',
-            'mcap_replay = nmpcb_bringup.replay:main',
-            'ackermann_adapter = nmpcb_bringup.ackermann_adapter_node:main',
         ],
     },
 )

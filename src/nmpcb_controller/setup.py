@@ -18,7 +18,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpc_controller = nmpcb_controller.controller_node:main'
+            'mpc_controller = nmpcb_controller.controller_node:main',
+            'ackermann_adapter = nmpcb_controller.ackermann_adapter_node:main',
         ],
     },
 )

@@ -77,9 +77,10 @@ def write_sample_bag(folder: Path, messages=None, **options) -> Dict[str, int]:
     """A bag of `messages` (default sample_messages()) written by BagWriter, plus a topic that
     never gets a message. Returns the message count per topic."""
     from rclpy.serialization import serialize_message
-    from nmpcb_bringup.bag.definitions import message_definition, type_hash
-    from nmpcb_bringup.bag.qos import RecordedQos
-    from nmpcb_bringup.bag.writer import BagWriter, TopicSpec, WriterOptions
+
+    from nmpcb_bag.definitions import message_definition, type_hash
+    from nmpcb_bag.qos import RecordedQos
+    from nmpcb_bag.writer import BagWriter, TopicSpec, WriterOptions
     messages = sample_messages() if messages is None else messages
     writer = BagWriter(folder, WriterOptions(**options))
     qos = {'/scan': RecordedQos(reliability='best_effort'),

@@ -2,10 +2,9 @@
 from __future__ import annotations
 
 import pytest
-
 from bag_testkit import ROSBAG2_FILES, needs_shared
-from nmpcb_bringup.bag.definitions import (SEPARATOR, DefinitionNotFound, message_definition,
-                                           type_hash)
+
+from nmpcb_bag.definitions import SEPARATOR, DefinitionNotFound, message_definition, type_hash
 
 
 def headers(definition: str):

@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import pytest
-
 from bag_testkit import sample_messages, write_sample_bag
-from nmpcb_bringup.bag.playback import PlaybackOptions, Player, schedule
-from nmpcb_bringup.bag.reader import Bag, BagError
+
+from nmpcb_bag.playback import PlaybackOptions, Player, schedule
+from nmpcb_bag.reader import Bag, BagError
 
 START = 1_700_000_000_000_000_000
 

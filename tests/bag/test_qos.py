@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from nmpcb_bringup.bag.qos import (INFINITE_NS, RecordedQos, parse_offered_qos, playback_qos,
-                                   qos_dicts, serialize_offered_qos)
+from nmpcb_bag.qos import INFINITE_NS, RecordedQos, parse_offered_qos, playback_qos, qos_dicts, serialize_offered_qos
 
 FOXY_INTS = """- history: 3
   depth: 0

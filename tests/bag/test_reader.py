@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from bag_testkit import PYTHON, REAL_LIDAR, ROSBAG2_FILES, needs_shared, subprocess_env
-from nmpcb_bringup.bag.reader import Bag, BagError, read_messages
+
+from nmpcb_bag.reader import Bag, BagError, read_messages
 
 PY_MCAP = 'rosbag2_py/test/resources/mcap'
 CPP_BAGS = 'rosbag2_cpp/test/rosbag2_cpp/bags'

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from bag_testkit import PYTHON, FullDisk, domain, fields, sample_messages, subprocess_env
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -15,13 +16,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
 
-from bag_testkit import (PYTHON, FullDisk, domain, fields, sample_messages, subprocess_env)
-from nmpcb_bringup.bag.reader import Bag, read_messages
-from nmpcb_bringup.bag.writer import BagWriter
+from nmpcb_bag.reader import Bag, read_messages
+from nmpcb_bag.recorder_node import RecorderNode
+from nmpcb_bag.writer import BagWriter
 from nmpcb_bringup.launcher import crashed
-from nmpcb_bringup.recorder_node import RecorderNode
-from nmpcb_bringup.testing import Graph
-from nmpcb_sim.rosutil import RELIABLE_QOS, SENSOR_QOS
+from nmpcb_common.node import RELIABLE_QOS, SENSOR_QOS
+from nmpcb_evaluation.testing import Graph
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 
@@ -49,7 +49,7 @@ def test_records_live_topics_until_sigint(tmp_path):
     with Graph(config=None, domain_id=domain('recorder')) as graph:
         publishers = {'/scan': graph.publisher('scan', LaserScan, SENSOR_QOS),
                       '/odom': graph.publisher('odom', Odometry, RELIABLE_QOS)}
-        graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={
+        graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
             'output': str(out), 'exclude': 'rosout|parameter_events|diagnostics',
             'discovery_period': 0.2})
         wait_until(lambda: all(p.get_subscription_count() for p in publishers.values()), 20,
@@ -91,7 +91,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     with Graph(config=None, domain_id=domain('recorder') + 1) as graph:
         odom = graph.publisher('odom', Odometry, RELIABLE_QOS)
         # The shipped parameter file goes through rcl's YAML parser; -p overrides win.
-        graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={
+        graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
             'output': str(out), 'topics': 'odom', 'discovery_period': 0.2},
             params_file=CONFIG / 'sim_paper.yaml')
         wait_until(lambda: odom.get_subscription_count(), 20, 'the recorder to subscribe')
@@ -119,7 +119,7 @@ def test_a_best_effort_publisher_joining_later_is_recorded_too(tmp_path):
     out = tmp_path / 'mixed'
     with Graph(config=None, domain_id=domain('recorder') + 1) as graph:
         reliable = graph.publisher('odom', Odometry, RELIABLE_QOS)
-        graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={
+        graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
             'output': str(out), 'topics': 'odom', 'discovery_period': 0.2})
         wait_until(lambda: reliable.get_subscription_count(), 20, 'the recorder to subscribe')
         lossy = graph.node.create_publisher(Odometry, 'odom', SENSOR_QOS)
@@ -140,8 +140,10 @@ def test_a_best_effort_publisher_joining_later_is_recorded_too(tmp_path):
 
 def test_shipped_parameter_file_holds_every_parameter_with_its_default():
     import dataclasses
+
     import yaml
-    from nmpcb_bringup.recorder_node import RecorderParams
+
+    from nmpcb_bag.recorder_node import RecorderParams
     shipped = yaml.safe_load((CONFIG / 'sim_paper.yaml').read_text())
     assert shipped['mcap_recorder']['ros__parameters'] == {
         f.name: f.default for f in dataclasses.fields(RecorderParams)}
@@ -188,7 +190,7 @@ def test_disk_full_stops_recording_and_reports_it(tmp_path):
 
 def test_bad_parameters_are_reported_without_a_traceback(tmp_path):
     result = subprocess.run(
-        [PYTHON, '-m', 'nmpcb_bringup.recorder_node', '--ros-args', '-p',
+        [PYTHON, '-m', 'nmpcb_bag.recorder_node', '--ros-args', '-p',
          f'output:={tmp_path / "never"}', '-p', 'compression:=gzip', '-p', 'topics:=scan 3d'],
         env=subprocess_env(domain('recorder') + 2), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2

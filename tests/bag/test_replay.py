@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import time
 
+from bag_testkit import REAL_LIDAR, domain, fields, needs_shared, sample_messages, write_sample_bag
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 
-from bag_testkit import REAL_LIDAR, domain, fields, needs_shared, sample_messages, write_sample_bag
-from nmpcb_bringup.bag.qos import RecordedQos
-from nmpcb_bringup.bag.reader import read_messages
+from nmpcb_bag.qos import RecordedQos
+from nmpcb_bag.reader import read_messages
+from nmpcb_bag.replay import publisher_qos
 from nmpcb_bringup.launcher import crashed
-from nmpcb_bringup.replay import publisher_qos
-from nmpcb_bringup.testing import Graph
-from nmpcb_sim.rosutil import RELIABLE_QOS, SENSOR_QOS
+from nmpcb_common.node import RELIABLE_QOS, SENSOR_QOS
+from nmpcb_evaluation.testing import Graph
 
 FR079 = REAL_LIDAR / 'fr079_sick_first2000.mcap'
 TYPES = {'/scan': LaserScan, '/odom': Odometry, '/cmd_vel': TwistStamped}
@@ -35,7 +35,7 @@ def test_replay_reproduces_the_topic_sequence_at_the_recorded_pace(tmp_path):
     with Graph(config=None, domain_id=domain('replay')) as graph:
         inboxes = {t: graph.subscribe(t.lstrip('/'), cls, SENSOR_QOS if t == '/scan'
                                       else RELIABLE_QOS) for t, cls in TYPES.items()}
-        graph.start('mcap_replay', 'nmpcb_bringup.replay',
+        graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(tmp_path / 'b'), 'wait_for_subscribers': 20.0,
                             'delay': 0.3})
         assert graph.group.wait(lambda: sum(len(v) for v in inboxes.values()) == len(messages)
@@ -66,8 +66,9 @@ def test_latched_topic_reaches_a_late_subscriber(tmp_path):
     message went out still gets it."""
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
-    from nmpcb_bringup.bag.definitions import message_definition
-    from nmpcb_bringup.bag.writer import BagWriter, TopicSpec
+
+    from nmpcb_bag.definitions import message_definition
+    from nmpcb_bag.writer import BagWriter, TopicSpec
     writer = BagWriter(tmp_path / 'latched')
     writer.add_topic(TopicSpec('/map_info', 'std_msgs/msg/String',
                                message_definition('std_msgs/msg/String'),
@@ -77,7 +78,7 @@ def test_latched_topic_reaches_a_late_subscriber(tmp_path):
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     with Graph(config=None, domain_id=domain('replay') + 1) as graph:
-        graph.start('mcap_replay', 'nmpcb_bringup.replay',
+        graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(tmp_path / 'latched'), 'loop': True, 'delay': 0.0})
         time.sleep(1.0)
         msg = graph.wait_for('map_info', String, timeout=20, qos=latched)
@@ -95,7 +96,7 @@ def test_real_sick_scans_replay_remapped(tmp_path):
     with Graph(config=None, domain_id=domain('replay') + 2) as graph:
         # Reliable, as the replay offers it (the bag recorded no QoS): none may be lost.
         front = graph.subscribe('front/scan', LaserScan, RELIABLE_QOS)
-        graph.start('mcap_replay', 'nmpcb_bringup.replay',
+        graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(FR079), 'rate': 10.0, 'topics': 'scan',
                             'wait_for_subscribers': 20.0, 'delay': 1.0},
                     remaps={'/scan': '/front/scan'})
@@ -114,7 +115,7 @@ def test_sick_recording_into_the_perception_node_gives_obstacles():
     from visualization_msgs.msg import Marker, MarkerArray
     with Graph(domain_id=domain('replay') + 1) as graph:
         graph.start('scan_to_polygons', 'nmpcb_perception.perception_node')
-        graph.start('mcap_replay', 'nmpcb_bringup.replay',
+        graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(FR079), 'rate': 5.0, 'wait_for_subscribers': 20.0})
         obstacles = graph.wait_for('obstacles', MarkerArray, lambda m: len(m.markers) > 1,
                                    timeout=40)

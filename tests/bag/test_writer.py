@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from bag_testkit import FullDisk, fields, sample_messages, type_name_of, write_sample_bag
-from nmpcb_bringup.bag.reader import Bag, message_class, read_messages
-from nmpcb_bringup.bag.writer import BagWriteError, BagWriter, TopicSpec, WriterOptions
+
+from nmpcb_bag.reader import Bag, message_class, read_messages
+from nmpcb_bag.writer import BagWriteError, BagWriter, TopicSpec, WriterOptions
 
 
 def expected_by_topic(messages):
@@ -133,7 +133,8 @@ def test_splits_into_numbered_files_that_read_as_one_bag(tmp_path, split):
 def test_unfinished_bag_keeps_everything_flushed(tmp_path):
     """What a killed recorder leaves: files without footer, metadata.yaml of the last flush."""
     from rclpy.serialization import serialize_message
-    from nmpcb_bringup.bag.definitions import message_definition
+
+    from nmpcb_bag.definitions import message_definition
     messages = sample_messages()
     writer = BagWriter(tmp_path / 'k')
     for i, (topic, msg, log_time) in enumerate(messages[:45]):
@@ -155,7 +156,8 @@ def test_unfinished_bag_keeps_everything_flushed(tmp_path):
 
 def test_disk_full_is_a_clear_error_and_the_bag_stays_readable(tmp_path):
     from rclpy.serialization import serialize_message
-    from nmpcb_bringup.bag.definitions import message_definition
+
+    from nmpcb_bag.definitions import message_definition
     FullDisk.room = 20_000
     writer = BagWriter(tmp_path / 'full', WriterOptions(chunk_size=1000), opener=FullDisk)
     writer.add_topic(TopicSpec('/scan', 'sensor_msgs/msg/LaserScan',
@@ -182,7 +184,7 @@ def test_refuses_to_overwrite_an_existing_bag(tmp_path):
 
 
 def test_message_class_finds_messages_and_service_events():
-    from std_srvs.srv import SetBool_Event
     from sensor_msgs.msg import LaserScan
+    from std_srvs.srv import SetBool_Event
     assert message_class('sensor_msgs/msg/LaserScan') is LaserScan
     assert message_class('std_srvs/srv/SetBool_Event') is SetBool_Event

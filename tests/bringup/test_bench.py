@@ -3,8 +3,8 @@ perception variant of one run."""
 import json
 
 from nmpcb_bringup import cli
-from nmpcb_bringup.bench import tables
-from nmpcb_bringup.bench.jobs import run_jobs
+from nmpcb_evaluation.bench import tables
+from nmpcb_evaluation.bench.jobs import run_jobs
 
 
 def test_quick_tables_run_prints_the_papers_tables_and_resumes_from_its_journal(tmp_path, capsys):

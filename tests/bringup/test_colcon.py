@@ -10,7 +10,7 @@ from nmpcb_bringup.launcher import ros_environment
 
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
-PACKAGES = ['nmpcb_bringup', 'nmpcb_controller', 'nmpcb_perception', 'nmpcb_planner', 'nmpcb_sim']
+PACKAGES = sorted(p.name for p in (REPO / 'src').iterdir() if (p / 'package.xml').is_file())
 
 
 @pytest.fixture(scope='module')
@@ -31,7 +31,10 @@ def test_every_package_installs_its_marker_manifest_and_executables(workspace):
     for pkg in PACKAGES:
         assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages' / pkg).is_file()
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
+    assert len(PACKAGES) == 8
     assert (install / 'nmpcb_sim' / 'lib' / 'nmpcb_sim' / 'ackermann_sim').is_file()
+    assert (install / 'nmpcb_bag' / 'lib' / 'nmpcb_bag' / 'mcap_recorder').is_file()
+    assert (install / 'nmpcb_controller' / 'lib' / 'nmpcb_controller' / 'ackermann_adapter').is_file()
     assert (install / 'nmpcb_bringup' / 'lib' / 'nmpcb_bringup' / 'nmpcb').is_file()
     assert (install / 'nmpcb_bringup' / 'share' / 'nmpcb_bringup' / 'config' / 'sim_paper.yaml').is_file()
     assert list((install / 'nmpcb_sim' / 'lib').glob('python3*/site-packages/nmpcb_sim/scenarios/default.yaml'))

@@ -9,7 +9,8 @@ import pytest
 from nav_msgs.msg import Odometry
 
 from nmpcb_bringup.launcher import ros_environment
-from nmpcb_bringup.testing import Graph
+from nmpcb_common.msgconv import stamp_to_seconds
+from nmpcb_evaluation.testing import Graph
 
 CAR_MAX_ACCEL = 2.0   # sim_paper.yaml vehicle.max_accel
 WATCHDOG_S = 0.2      # sim.command_timeout
@@ -37,19 +38,22 @@ def test_a_killed_controller_stops_the_car_and_the_bag_still_reads(tmp_path):
     from rosbags.highlevel import AnyReader
     bag = tmp_path / 'bag'
     with Graph() as graph:
-        graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={'output': str(bag)})
+        graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={'output': str(bag)})
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'publish_ground_truth_obstacles': True})
         graph.start('dubins_planner', 'nmpcb_planner.dubins_node')
         graph.start('mpc_controller', 'nmpcb_controller.controller_node')
         graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x > 1.5, timeout=90)
         graph.kill('mpc_controller', signal.SIGKILL)
-        killed = time.monotonic()
+        killed = time.time()                 # the clock the sim stamps odometry with
         graph.group.processes.pop('mpc_controller').wait(5)   # killed on purpose: not a crash
-        graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x < 1.45, timeout=2)
-        assert time.monotonic() - killed < WATCHDOG_S + 0.1 + 0.1   # watchdog + one odom period + slack
-        stopped = graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x == 0.0, timeout=4)
-        assert stopped is not None
-        assert time.monotonic() - killed < WATCHDOG_S + 4.0 / CAR_MAX_ACCEL + 0.5
+        graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x == 0.0, timeout=6)
+        # Judged by the odometry's stamps, not by when the probe received it.
+        after = [(stamp_to_seconds(m.header.stamp) - killed, m.twist.twist.linear.x)
+                 for m in graph.messages('odom', Odometry) if stamp_to_seconds(m.header.stamp) >= killed]
+        peak_at, peak = max(after, key=lambda sample: sample[1])
+        assert peak_at < WATCHDOG_S + 0.1          # the watchdog trips, then the car only slows
+        stopped_at = next(at for at, speed in after if speed == 0.0)
+        assert stopped_at < WATCHDOG_S + peak / CAR_MAX_ACCEL + 0.2
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts['/odom'] > 100 and counts['/cmd_vel'] > 10

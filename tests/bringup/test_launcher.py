@@ -32,7 +32,8 @@ def test_logs_are_prefixed_and_all_children_stop_together():
 
 
 def test_a_background_node_runs_at_a_lower_priority_than_the_rest():
-    from nmpcb_bringup.graph import RECORDER, RECORDER_NICENESS, GraphChoice, build_graph, config_path
+    from nmpcb_bringup.graph import RECORDER, RECORDER_NICENESS, GraphChoice, build_graph
+    from nmpcb_common.config import config_path
     specs = {s.name: s for s in build_graph(GraphChoice(config_path('sim_paper'), record_dir=Path('bag')), True)}
     assert specs[RECORDER].niceness == RECORDER_NICENESS > 0
     assert all(s.niceness == 0 for name, s in specs.items() if name != RECORDER)

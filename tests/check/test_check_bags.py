@@ -9,7 +9,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import String
 
-from nmpcb_bringup.testing import Graph
+from nmpcb_evaluation.testing import Graph
 
 # The scripted driver here is a test loop, not a 10 Hz controller: the sim's watchdog and the
 # check allow it longer gaps.
@@ -32,7 +32,7 @@ def record_scripted_drive(tmp_path, goal_x: float, stop_at_x: float):
     scenario.write_text(SCENARIO.format(goal_x=goal_x))
     bag = tmp_path / 'bag'
     with Graph() as graph:
-        graph.start('mcap_recorder', 'nmpcb_bringup.recorder_node', params={'output': str(bag)})
+        graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={'output': str(bag)})
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
                     params={'scenario': str(scenario), 'sim.command_timeout': SCRIPT_WATCHDOG_S})
         graph.wait_for('odom', Odometry, timeout=20)

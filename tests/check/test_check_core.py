@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from nmpcb_bringup.check import CheckLimits, RunRecord, check_run, load_run, plot_run, vehicle_from_config
-from nmpcb_bringup.graph import config_path
-from nmpcb_sim.geometry import ConvexPolygon
+from nmpcb_bag.check import CheckLimits, RunRecord, check_run, load_run, plot_run, vehicle_from_config
+from nmpcb_common.config import config_path
+from nmpcb_common.geometry import ConvexPolygon
 
 CAR = vehicle_from_config(config_path('sim_paper'))
 WALL = ConvexPolygon([[20, -5], [22, -5], [22, 5], [20, 5]])
@@ -86,9 +86,10 @@ def write_commands_bag(folder, stamped: bool):
     and then in a burst, as when the recorder falls behind."""
     from geometry_msgs.msg import Twist, TwistStamped
     from rclpy.serialization import serialize_message
-    from nmpcb_bringup.bag.definitions import message_definition, type_hash
-    from nmpcb_bringup.bag.qos import RecordedQos
-    from nmpcb_bringup.bag.writer import BagWriter, TopicSpec
+
+    from nmpcb_bag.definitions import message_definition, type_hash
+    from nmpcb_bag.qos import RecordedQos
+    from nmpcb_bag.writer import BagWriter, TopicSpec
     type_name = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
     writer = BagWriter(folder)
     writer.add_topic(TopicSpec('/cmd_vel', type_name, message_definition(type_name), (RecordedQos(),),

@@ -3,14 +3,23 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nmpcb_bringup.closed_loop import DubinsPlanner, run_closed_loop
-from nmpcb_controller.controller import (MpcController, PackedPolygons, clear_of, footprint_corners,
-                                         last_command_stop, predict_state, rollout, sample_reference,
-                                         stopping_arc)
-from nmpcb_controller.ocp import Cover, MpcParams
-from nmpcb_sim.geometry import Circle, ConvexPolygon, clearance
-from nmpcb_sim.scenario import Scenario, generate_line
-from nmpcb_sim.vehicle import VehicleParams, bicycle_step
+from nmpcb_common.geometry import Circle, ConvexPolygon, clearance
+from nmpcb_common.scenario import Scenario
+from nmpcb_common.vehicle import VehicleParams, bicycle_step
+from nmpcb_controller.controller import (
+    MpcController,
+    clear_of,
+    footprint_corners,
+    last_command_stop,
+    predict_state,
+    rollout,
+    stopping_arc,
+)
+from nmpcb_common.obstacles import PackedPolygons
+from nmpcb_controller.formulations.block import Cover
+from nmpcb_controller.ocp import MpcParams
+from nmpcb_evaluation.closed_loop import DubinsPlanner, run_closed_loop
+from nmpcb_sim.generators import generate_line
 
 VEHICLE = VehicleParams()
 N = MpcParams().horizon
@@ -312,15 +321,6 @@ def test_outputs_stay_within_the_car_limits():
         assert VEHICLE.min_speed <= out.speed <= VEHICLE.max_speed
         assert out.yaw_rate == pytest.approx(out.speed * np.tan(out.steer) / VEHICLE.wheelbase)
         state = out.horizon[1]
-
-
-def test_reference_sampling_interpolates_then_holds_the_end_at_rest():
-    times = np.array([10.0, 11.0, 12.0])
-    poses = np.array([[0.0, 0.0, 3.0], [1.0, 0.0, -3.0], [2.0, 0.0, -3.0]])   # heading wraps
-    ref = sample_reference(times, poses, np.array([1.0, 1.0, 0.0]), now=10.5, steps=20, dt=0.1)
-    assert ref[0, 0] == pytest.approx(0.5) and ref[0, 2] == pytest.approx(1.0)
-    assert abs(ref[0, 3] - 3.0) < np.pi / 2                 # interpolated the short way round
-    assert np.allclose(ref[15:, :2], [2.0, 0.0]) and np.all(ref[15:, 2] == 0.0)
 
 
 def test_closed_loop_weaves_past_obstacles_to_the_goal_without_contact():

@@ -7,10 +7,9 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
-from nmpcb_bringup.testing import TEST_CONTROLLER_PARAMS, Graph
-from nmpcb_sim.msgconv import seconds_to_stamp, yaw_to_quaternion
-from nmpcb_sim.rosutil import LATCHED_QOS
-
+from nmpcb_common.msgconv import seconds_to_stamp, yaw_to_quaternion
+from nmpcb_common.node import LATCHED_QOS
+from nmpcb_evaluation.testing import TEST_CONTROLLER_PARAMS, Graph
 
 SCENARIO = """
 name: pass_the_box

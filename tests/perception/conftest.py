@@ -3,7 +3,7 @@ import os
 
 import pytest
 
-from nmpcb_perception.recorded import HOKUYO_BAG, SICK_BAG, load_recording, real_lidar_dir
+from nmpcb_evaluation.recorded import HOKUYO_BAG, SICK_BAG, load_recording, real_lidar_dir
 
 
 @pytest.fixture(scope='session')

@@ -39,7 +39,7 @@ class PolygonSet:
 
     def invalid(self) -> np.ndarray:
         """Indices of polygons that are not finite, convex, counter-clockwise, with >= 3 vertices
-        and no degenerate edge (what nmpcb_sim.geometry.ConvexPolygon accepts, and then some)."""
+        and no degenerate edge (what nmpcb_common.geometry.ConvexPolygon accepts, and then some)."""
         if not self.count:
             return np.zeros(0, dtype=int)
         bad = self.size < 3

@@ -6,8 +6,8 @@ from typing import Sequence
 
 import numpy as np
 
-from nmpcb_perception.scan import LaserScanData
-from nmpcb_sim.geometry import ConvexPolygon, Obstacle
+from nmpcb_common.geometry import ConvexPolygon, Obstacle
+from nmpcb_common.scan import LaserScanData
 from nmpcb_sim.lidar import Lidar, LidarParams
 
 BEAMS = 720

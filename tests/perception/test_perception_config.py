@@ -8,9 +8,9 @@ import pytest
 import rclpy
 import yaml
 
-from nmpcb_perception.bench import run_bench
+from nmpcb_evaluation.bench.perception import run_bench
+from nmpcb_evaluation.perception_figures import render
 from nmpcb_perception.params import PerceptionParams
-from nmpcb_perception.render import render
 
 CONFIGS = [Path(__file__).resolve().parents[2] / 'config' / f'{name}.yaml' for name in ('sim_paper', 'robot_small')]
 # Set per configuration to match its simulated sensor; every other value is the default.

@@ -5,13 +5,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from nmpcb_perception import odometry, scan as scan_module
-from nmpcb_perception.params import PerceptionParams
-from nmpcb_perception.pipeline import ScanToPolygons
-from nmpcb_sim.geometry import ConvexPolygon
 from perception_checks import PolygonSet
 from perception_synthetic import synthetic_scan, wall
+
+from nmpcb_common.geometry import ConvexPolygon
+from nmpcb_perception import odometry
+from nmpcb_perception import scan as scan_module
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_perception.pipeline import ScanToPolygons
 
 ROOM = [wall(-5, -4, 5, -4), wall(5, -4, 5, 4), wall(5, 4, -5, 4), wall(-5, 4, -5, -4)]
 FIXED = replace(PerceptionParams(), fixed_sensor=True)

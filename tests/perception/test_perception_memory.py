@@ -4,11 +4,11 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from perception_synthetic import synthetic_scan, wall
 
+from nmpcb_common.geometry import ConvexPolygon
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanToPolygons
-from nmpcb_sim.geometry import ConvexPolygon
-from perception_synthetic import synthetic_scan, wall
 
 # A SICK-like laser: 180 degrees ahead.
 HALF_VIEW = dict(fov=math.pi, beams=361)

@@ -7,16 +7,16 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.qos import QoSProfile
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonInstanceStamped
 from nav_msgs.msg import Odometry
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
 
-from nmpcb_bringup.testing import Graph
-from nmpcb_sim.rosutil import SENSOR_QOS
-from nmpcb_sim.msgconv import markers_to_polygons, seconds_to_stamp, stamp_to_seconds, yaw_to_quaternion
+from nmpcb_common.msgconv import markers_to_polygons, seconds_to_stamp, stamp_to_seconds, yaw_to_quaternion
+from nmpcb_common.node import SENSOR_QOS
+from nmpcb_evaluation.testing import Graph
 
 NODE = 'scan_to_polygons'
 SCANS = 50

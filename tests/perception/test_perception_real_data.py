@@ -5,19 +5,19 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from nmpcb_perception.params import PerceptionParams
-from nmpcb_perception.pipeline import ScanToPolygons
-from nmpcb_perception.recorded import replay
-from nmpcb_sim.geometry import ConvexPolygon
 from perception_checks import TOUCH, PolygonSet
 from perception_synthetic import rays_in_odom
+
+from nmpcb_common.geometry import ConvexPolygon
+from nmpcb_evaluation.recorded import replay
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_perception.pipeline import ScanToPolygons
 
 # Stated tolerances: every return within range_noise + COVER_SLACK of a polygon boundary; each
 # ray free of polygons up to FREE_SLACK short of its return.
 COVER_SLACK = 0.001   # m
 FREE_SLACK = 0.001    # m
-SAMPLE_STEP = 0.05    # m between ray samples in the cross-check with nmpcb_sim.geometry
+SAMPLE_STEP = 0.05    # m between ray samples in the cross-check with nmpcb_common.geometry
 CROSS_CHECK_EVERY = 200
 
 UNCAPPED = replace(PerceptionParams(), max_polygons=1_000_000)
@@ -136,7 +136,7 @@ def test_polygon_count_changes_smoothly_while_the_sick_robot_drives(sick_audit):
 
 
 def test_cross_check_uses_the_shared_polygon_class(sick_audit):
-    """The audit's own geometry agrees with nmpcb_sim.geometry on the scans it samples."""
+    """The audit's own geometry agrees with nmpcb_common.geometry on the scans it samples."""
     results, findings, _ = sick_audit
     assert findings['cross_check'] == []
     sample = results[CROSS_CHECK_EVERY]

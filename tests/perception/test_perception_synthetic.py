@@ -3,12 +3,12 @@ import math
 from dataclasses import replace
 
 import numpy as np
-
-from nmpcb_perception.params import PerceptionParams
-from nmpcb_perception.pipeline import ScanToPolygons
-from nmpcb_sim.geometry import Circle, ConvexPolygon
 from perception_checks import PolygonSet
 from perception_synthetic import rays_in_odom, synthetic_scan, wall
+
+from nmpcb_common.geometry import Circle, ConvexPolygon
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_perception.pipeline import ScanToPolygons
 
 PARAMS = replace(PerceptionParams(), fixed_sensor=True, max_polygons=1000)
 W = PARAMS.range_noise

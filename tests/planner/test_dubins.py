@@ -1,8 +1,14 @@
 import numpy as np
 import pytest
 
-from nmpcb_planner.dubins import (WORDS, candidate_paths, dubins_poses, shortest_path,
-                                  time_parametrize, turn_and_straight)
+from nmpcb_planner.dubins import (
+    WORDS,
+    candidate_paths,
+    dubins_poses,
+    shortest_path,
+    time_parametrize,
+    turn_and_straight,
+)
 
 
 def _pose_error(a, b):

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from nmpcb_common.geometry import Circle, ConvexPolygon
 from nmpcb_planner.grid import GridParams, SceneFrame, rasterize
-from nmpcb_sim.geometry import Circle, ConvexPolygon
 
 PARAMS = GridParams()
 

@@ -4,13 +4,19 @@ import importlib.resources
 import pytest
 import torch
 
-from nmpcb_bringup.graph import config_params, config_path
-
+from nmpcb_common.config import config_params, config_path
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.encoding import EncodingParams
-from nmpcb_planner.model import (SHIPPED_MODEL, SHIPPED_SMALL_MODEL, DecoderTick, ModelParams, NeuralDubinsModel,
-                                 load_checkpoint, save_checkpoint)
+from nmpcb_planner.model import (
+    SHIPPED_MODEL,
+    SHIPPED_SMALL_MODEL,
+    DecoderTick,
+    ModelParams,
+    NeuralDubinsModel,
+    load_checkpoint,
+    save_checkpoint,
+)
 from nmpcb_planner.planner import PlannerParams
-from nmpcb_sim.vehicle import VehicleParams
 
 
 def _inputs(batch=3, ticks=7, cells=50):

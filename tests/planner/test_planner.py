@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
+from nmpcb_common.geometry import Circle
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams
-from nmpcb_sim.geometry import Circle
-from nmpcb_sim.vehicle import VehicleParams
 
 START = np.array([0.0, 0.0, 0.0, 0.0])     # x, y, v, theta
 GOAL = np.array([40.0, 0.0, 0.0])
@@ -31,8 +31,8 @@ def test_network_target_is_used_when_clear(untrained_model):
     ref = planner.plan(START, GOAL, [Circle([20.0, 10.0], 2.0)], 5.0)
     assert ref.source == 'network' and not ref.fallback
     assert np.allclose(ref.target[:2], _straight_ahead_target(planner), atol=1e-4)
-    assert np.allclose(ref.poses[0], [0, 0, 0]) and ref.times[0] == 5.0
-    assert np.all(np.diff(ref.times) > 0) and np.allclose(ref.speeds, 3.0)
+    assert np.allclose(ref.plan.poses[0], [0, 0, 0]) and ref.plan.times[0] == 5.0
+    assert np.all(np.diff(ref.plan.times) > 0) and np.allclose(ref.plan.speeds, 3.0)
     assert sum(planner.fallbacks.values()) == 0
 
 
@@ -59,7 +59,7 @@ def test_non_finite_prediction_falls_back(untrained_model):
     planner = _planner(untrained_model, [float('nan'), 0.0, 1.0, 0.0])
     ref = planner.plan(START, GOAL, [], 0.0)
     assert ref.fallback == 'target_not_finite' and ref.source == 'goal'
-    assert np.all(np.isfinite(ref.poses)) and planner.fallbacks['target_not_finite'] == 1
+    assert np.all(np.isfinite(ref.plan.poses)) and planner.fallbacks['target_not_finite'] == 1
 
 
 def test_target_behind_the_car_is_a_loop_and_rejected(untrained_model):
@@ -78,23 +78,23 @@ def test_near_the_goal_plans_to_it_and_holds_once_there(untrained_model):
     planner = _planner(untrained_model)
     near = np.array([37.0, 0.0, 2.0, 0.0])
     ref = planner.plan(near, GOAL, [], 0.0)
-    assert ref.source == 'goal' and np.allclose(ref.poses[-1], GOAL) and ref.speeds[-1] == 0.0
+    assert ref.source == 'goal' and np.allclose(ref.plan.poses[-1], GOAL) and ref.plan.speeds[-1] == 0.0
     arrived = np.array([39.5, 0.1, 0.5, 0.0])
     held = planner.plan(arrived, GOAL, [], 1.0)
-    assert held.source == 'hold' and len(held.poses) == 1 and held.speeds[0] == 0.0
-    assert np.allclose(held.poses[0], [39.5, 0.1, 0.0])
+    assert held.source == 'hold' and len(held.plan.poses) == 1 and held.plan.speeds[0] == 0.0
+    assert np.allclose(held.plan.poses[0], [39.5, 0.1, 0.0])
 
 
 def test_obstacle_unaware_baseline_goes_straight_to_the_goal():
     planner = NeuralDubinsPlanner(PlannerParams(), VehicleParams(), use_network=False)
     ref = planner.plan(START, GOAL, [Circle([20.0, 0.0], 2.0)], 0.0)
-    assert ref.source == 'goal' and np.allclose(ref.poses[:, 1], 0.0) and np.allclose(ref.poses[-1], GOAL)
+    assert ref.source == 'goal' and np.allclose(ref.plan.poses[:, 1], 0.0) and np.allclose(ref.plan.poses[-1], GOAL)
 
 
 def test_shipped_model_scales_to_the_small_car():
     """The scene frame makes the 1/10 problem the same numbers: the shipped model's targets for
     a 1/10 copy of a scene (car included) are the paper-scale targets / 10."""
-    from nmpcb_sim.scenario import GeneratorParams, generate_square
+    from nmpcb_sim.generators import GeneratorParams, generate_square
     big_car = VehicleParams()
     small_car = VehicleParams(**{k: (v * 0.1 if k in ('wheelbase', 'length', 'width', 'rear_overhang') else v)
                                  for k, v in vars(big_car).items()})
@@ -114,10 +114,10 @@ def test_shipped_model_scales_to_the_small_car():
 
 def test_a_planner_reused_for_another_run_with_the_same_goal_plans_as_a_fresh_one():
     """Every line scenario ends at the same goal: a run must not go on with the last one's episode."""
-    from nmpcb_bringup.closed_loop import run_closed_loop
     from nmpcb_controller.controller import MpcController
     from nmpcb_controller.ocp import MpcParams
-    from nmpcb_sim.scenario import generate_line
+    from nmpcb_evaluation.closed_loop import run_closed_loop
+    from nmpcb_sim.generators import generate_line
     vehicle = VehicleParams()
     first, second = generate_line(3), generate_line(10)
     assert np.array_equal(first.goal, second.goal)

@@ -7,10 +7,9 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
-from nmpcb_bringup.testing import TEST_CONTROLLER_PARAMS, Graph
-from nmpcb_sim.msgconv import stamp_to_seconds, yaw_to_quaternion
-from nmpcb_sim.rosutil import LATCHED_QOS
-
+from nmpcb_common.msgconv import stamp_to_seconds, yaw_to_quaternion
+from nmpcb_common.node import LATCHED_QOS
+from nmpcb_evaluation.testing import TEST_CONTROLLER_PARAMS, Graph
 
 SCENARIO = """
 name: around_the_rock

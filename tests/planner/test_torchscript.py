@@ -3,10 +3,10 @@ planner's switch to it gives the same plans."""
 import numpy as np
 import torch
 
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.model import export_torchscript, load_checkpoint
 from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
-from nmpcb_sim.scenario import generate_square
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_sim.generators import generate_square
 
 
 def test_exported_network_matches_the_eager_one(tmp_path):
@@ -35,4 +35,4 @@ def test_the_planner_plans_the_same_with_torchscript():
         plans.append([planner.plan(state, scenario.goal, scenario.obstacles, 0.1 * k) for k in range(3)])
     for eager, scripted in zip(*plans):
         assert np.allclose(eager.target, scripted.target, atol=1e-4)
-        assert np.allclose(eager.poses, scripted.poses, atol=1e-4)
+        assert np.allclose(eager.plan.poses, scripted.plan.poses, atol=1e-4)

@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
+from nmpcb_common.geometry import Circle, ConvexPolygon, polygon_distance
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.rda import CONVERGED, FAILED, RdaParams, RdaPlanner, closed_loop_planner
-from nmpcb_sim.geometry import Circle, ConvexPolygon, polygon_distance
-from nmpcb_sim.vehicle import VehicleParams
 
 VEHICLE = VehicleParams()
 GOAL = np.array([40.0, 0.0, 0.0])
@@ -83,11 +83,11 @@ def test_the_global_path_ends_in_a_turn_and_a_straight_into_the_goal(planner):
 
 
 def test_rda_and_mdd1_reach_the_goal_of_a_line_scenario_in_closed_loop():
-    from nmpcb_bringup.closed_loop import run_closed_loop
     from nmpcb_controller.controller import MpcController
     from nmpcb_controller.ocp import MpcParams
+    from nmpcb_evaluation.closed_loop import run_closed_loop
     from nmpcb_planner.dataset import EVALUATION_SEED_BASE
-    from nmpcb_sim.scenario import generate_line
+    from nmpcb_sim.generators import generate_line
     # The first evaluation line scenario: RDA once passed its goal aside and looped out of bounds.
     scenario = generate_line(EVALUATION_SEED_BASE)
     record = run_closed_loop(scenario, VEHICLE, MpcController(MpcParams(solver='ipopt'), VEHICLE),
@@ -100,10 +100,10 @@ def test_the_plan_starts_at_the_car_and_is_time_parametrised(planner):
     planner.reset()
     state = np.array([1.0, 2.0, 1.5, 0.2])
     plan = planner.plan(state, GOAL, [], 5.0)
-    assert plan.times[0] == pytest.approx(5.0)
-    assert np.all(np.diff(plan.times) > 0)
-    np.testing.assert_allclose(plan.poses[0], [1.0, 2.0, 0.2], atol=1e-6)
-    assert np.allclose(plan.poses[-1, :2], GOAL[:2], atol=1e-6)      # the tail ends at the goal
+    assert plan.plan.times[0] == pytest.approx(5.0)
+    assert np.all(np.diff(plan.plan.times) > 0)
+    np.testing.assert_allclose(plan.plan.poses[0], [1.0, 2.0, 0.2], atol=1e-6)
+    assert np.allclose(plan.plan.poses[-1, :2], GOAL[:2], atol=1e-6)      # the tail ends at the goal
     assert plan.status == CONVERGED and plan.obstacles == 0
 
 
@@ -119,8 +119,8 @@ def test_a_failed_subproblem_returns_the_last_good_plan(planner):
     finally:
         planner.force_failure = False
     assert failed.status == FAILED and failed.fallback and 'forced' in failed.reason
-    np.testing.assert_array_equal(failed.times, good.times)
-    np.testing.assert_array_equal(failed.poses, good.poses)
+    np.testing.assert_array_equal(failed.plan.times, good.plan.times)
+    np.testing.assert_array_equal(failed.plan.poses, good.plan.poses)
     recovered = planner.plan(good.states[2], GOAL, obstacles, 0.2)
     assert not recovered.fallback
 
@@ -129,8 +129,8 @@ def test_a_failure_with_no_good_plan_holds_the_car(planner):
     planner.reset()
     plan = planner.plan(np.array([3.0, 4.0, 0.0, 1.0]), np.array([np.nan, 0.0, 0.0]), [], 2.0)
     assert plan.status == FAILED and plan.fallback
-    np.testing.assert_allclose(plan.poses, [[3.0, 4.0, 1.0]])
-    assert plan.speeds.tolist() == [0.0]
+    np.testing.assert_allclose(plan.plan.poses, [[3.0, 4.0, 1.0]])
+    assert plan.plan.speeds.tolist() == [0.0]
 
 
 def test_a_plan_in_contact_is_never_returned(planner):

@@ -6,8 +6,8 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 
-from nmpcb_bringup.testing import Graph
-from nmpcb_controller.controller_node import plan_from_path
+from nmpcb_common.msgconv import path_to_plan
+from nmpcb_evaluation.testing import Graph
 
 
 def _status(array, name):
@@ -25,7 +25,7 @@ def test_the_controller_drives_on_the_rda_plan_without_falling_back():
         g.start('rda_planner', 'nmpcb_planner.rda_node')
         plan = g.wait_for('plan', Path, lambda m: len(m.poses) > 11, timeout=30)
         assert plan.header.frame_id == 'odom'
-        assert plan_from_path(plan) is not None, 'the controller would reject this plan'
+        assert path_to_plan(plan) is not None, 'the controller would reject this plan'
         g.start('mpc_controller', 'nmpcb_controller.controller_node')
         g.wait_for('cmd_vel', TwistStamped, lambda m: m.twist.linear.x > 0.3, timeout=40)
         g.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x > 0.3, timeout=10)
@@ -46,6 +46,7 @@ def test_the_controller_drives_on_the_rda_plan_without_falling_back():
 def node():
     """A node in this process on its own context, its timer driven by hand."""
     from rclpy.parameter import Parameter
+
     from nmpcb_planner.rda_node import RdaNode
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=48)

@@ -10,10 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from nmpcb_bringup.ackermann import (CommandRejected, CommandWatchdog, DriveCommand, to_drive,
-                                     to_twist)
 from nmpcb_bringup.launcher import ros_environment
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_common.vehicle import CommandRejected, VehicleParams
+from nmpcb_controller.ackermann import CommandWatchdog, DriveCommand, to_drive, to_twist
 
 REPO = Path(__file__).resolve().parents[2]
 CAR = VehicleParams(wheelbase=0.26, length=0.45, width=0.30, rear_overhang=0.095,
@@ -89,7 +88,7 @@ def test_watchdog_clips_speeds_to_the_car_and_rejects_non_finite_commands():
 
 
 def test_adapter_parameter_section_names_exactly_the_adapter_parameters():
-    from nmpcb_bringup.ackermann_adapter_node import AdapterParams
+    from nmpcb_controller.ackermann_adapter_node import AdapterParams
     section = yaml.safe_load((REPO / 'config' / 'robot_small.yaml').read_text())['ackermann_adapter']
     values = section['ros__parameters']
     assert set(values) == {f.name for f in fields(AdapterParams)}
@@ -101,7 +100,7 @@ def test_adapter_parameter_section_names_exactly_the_adapter_parameters():
 @pytest.mark.skipif(importlib.util.find_spec('ackermann_msgs') is not None,
                     reason='ackermann_msgs is installed here')
 def test_adapter_node_exits_with_a_clear_message_without_ackermann_msgs():
-    result = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.ackermann_adapter_node'],
+    result = subprocess.run([sys.executable, '-m', 'nmpcb_controller.ackermann_adapter_node'],
                             env=ros_environment(domain_id=93), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert 'ackermann_msgs is not installed' in result.stderr

@@ -17,13 +17,14 @@ import pytest
 
 from nmpcb_bringup import graph
 from nmpcb_bringup.cli import build_parser
+from nmpcb_common.config import config_path
 
 REPO = Path(__file__).resolve().parents[2]
 LAUNCH_DIR = REPO / 'src' / 'nmpcb_bringup' / 'launch'
 CONFIG_DIR = REPO / 'config'
-ADAPTER_MODULE = 'nmpcb_bringup.ackermann_adapter_node'
-# Node name -> the module graph.py (or, for the adapter, robot.launch.py) says it runs.
-MODULE_OF = {**graph.MODULES, **dict(graph.PLANNERS.values()), 'ackermann_adapter': ADAPTER_MODULE}
+ADAPTER_MODULE = graph.MODULES[graph.ADAPTER]
+# Node name -> the module graph.py says it runs.
+MODULE_OF = {**graph.MODULES, **dict(graph.PLANNERS.values())}
 
 
 class FakeArgument:
@@ -146,7 +147,7 @@ def test_each_planner_is_a_console_script_once_its_node_is_written(fake_launch, 
 def test_sim_launch_starts_the_graph_nmpcb_demo_starts(fake_launch):
     nodes = launched('sim.launch.py')
     assert [n.name for n in nodes] == ['ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner', 'mpc_controller']
-    choice = graph.GraphChoice(config=graph.config_path('sim_paper'))
+    choice = graph.GraphChoice(config=config_path('sim_paper'))
     assert [n.name for n in nodes] == [s.name for s in graph.build_graph(choice, with_sim=True)]
     assert by_name(nodes)['ackermann_sim'].parameters[0] == str(CONFIG_DIR / 'sim_paper.yaml')
 
@@ -189,7 +190,8 @@ def test_controller_argument_becomes_the_formulation_parameter(fake_launch, form
     # The config's parameters with the run's on top make a controller that starts (MPC-DCBF
     # cannot run on the config's fatrop).
     from dataclasses import fields, replace
-    from nmpcb_bringup.graph import config_params, config_path
+
+    from nmpcb_common.config import config_params, config_path
     from nmpcb_controller.ocp import MpcParams
     names = {f.name for f in fields(MpcParams)}
     replace(config_params(config_path('sim_paper'), MpcParams, 'mpc_controller'),
@@ -201,8 +203,8 @@ def test_controller_choices_are_the_formulations_of_the_controller_and_the_cli(f
     assert arguments('sim.launch.py')['controller'].choices == choices
     for choice in choices:
         assert build_parser().parse_args(['demo', '--controller', choice]).controller == choice
-    ocp = pytest.importorskip('nmpcb_controller.ocp')
-    assert tuple(choices) == ocp.FORMULATIONS
+    from nmpcb_controller import formulations
+    assert tuple(choices) == formulations.NAMES
 
 
 def test_recording_is_off_by_default_and_writes_where_asked(fake_launch, tmp_path):
@@ -228,7 +230,7 @@ def test_driver_topic_arguments_remap_every_node(fake_launch):
 def test_adapter_is_optional_and_then_the_only_drive_publisher(fake_launch):
     assert 'ackermann_adapter' not in by_name(launched('robot.launch.py'))
     nodes = by_name(launched('robot.launch.py', ackermann_adapter='true'))
-    assert nodes['ackermann_adapter'].package == 'nmpcb_bringup'
+    assert nodes['ackermann_adapter'].package == 'nmpcb_controller'
     assert nodes['ackermann_adapter'].parameters[0] == str(CONFIG_DIR / 'robot_small.yaml')
     assert per_run_parameters(nodes['mpc_controller'])['publish_drive'] is False
     controller_node = pytest.importorskip('nmpcb_controller.controller_node')

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from nmpcb_sim.geometry import Circle, ConvexPolygon
+from nmpcb_common.geometry import Circle, ConvexPolygon
 from nmpcb_sim.lidar import Lidar, LidarParams, _hit_circle, _hit_polygon, cast_rays
 
 

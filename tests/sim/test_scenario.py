@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from nmpcb_sim.geometry import Circle, clearance
-from nmpcb_sim.scenario import (GeneratorParams, ScenarioError, generate_line, generate_square,
-                                load_scenario, make_scenario)
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_common.geometry import Circle, clearance
+from nmpcb_common.scenario import ScenarioError
+from nmpcb_common.vehicle import VehicleParams
+from nmpcb_sim.generators import GeneratorParams, generate_line, generate_square, load_scenario, make_scenario
 
 
 def test_embedded_default_scenarios_load():

@@ -13,8 +13,8 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from nmpcb_bringup.launcher import ros_environment
-from nmpcb_bringup.testing import Graph
-from nmpcb_sim.msgconv import quaternion_to_yaw
+from nmpcb_common.msgconv import quaternion_to_yaw
+from nmpcb_evaluation.testing import Graph
 
 SCENARIO = """
 name: wall_ahead
@@ -160,7 +160,8 @@ def test_unknown_parameters_are_reported():
 
 def test_a_new_scenario_restarts_the_car_with_continuous_stamps(scenario_file):
     from geometry_msgs.msg import PoseStamped
-    from nmpcb_sim.msgconv import stamp_to_seconds
+
+    from nmpcb_common.msgconv import stamp_to_seconds
     with Graph() as graph:
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': scenario_file})
         first = graph.wait_for('odom', Odometry, timeout=15)

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from nmpcb_sim.geometry import ConvexPolygon
-from nmpcb_sim.scenario import Scenario
-from nmpcb_sim.vehicle import VehicleParams
-from nmpcb_sim.world import CommandRejected, Outcome, SimParams, Simulator
+from nmpcb_common.geometry import ConvexPolygon
+from nmpcb_common.scenario import Scenario
+from nmpcb_common.vehicle import CommandRejected, VehicleParams
+from nmpcb_sim.world import Outcome, SimParams, Simulator
 
 CAR = VehicleParams()
 

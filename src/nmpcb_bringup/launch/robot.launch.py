@@ -20,12 +20,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
 
 from nmpcb_bringup import graph
-from nmpcb_bringup.launcher import NodeSpec
+from nmpcb_common.config import config_path
 
-# The formulations mpc_controller accepts as `formulation` (nmpcb_controller.ocp.FORMULATIONS;
-# kept here so that declaring the arguments does not import CasADi).
-CONTROLLERS = ('mdd1', 'mdd2', 'mpc_dcbf')
-ADAPTER = NodeSpec('ackermann_adapter', 'nmpcb_bringup.ackermann_adapter_node')
 # The topics a driver may name differently: launch argument -> the name every node uses.
 DRIVER_TOPICS = {'scan_topic': 'scan', 'odom_topic': 'odom', 'cmd_vel_topic': 'cmd_vel'}
 FLAGS = ('true', 'false')
@@ -40,7 +36,7 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
                               description='nodes follow /clock' + (' (the simulator then publishes it)' if with_sim else '')),
         DeclareLaunchArgument('planner', default_value='neural_dubins', choices=list(graph.PLANNERS),
                               description='which planner node runs'),
-        DeclareLaunchArgument('controller', default_value='mdd1', choices=list(CONTROLLERS),
+        DeclareLaunchArgument('controller', default_value='mdd1', choices=list(graph.CONTROLLERS),
                               description="mpc_controller's formulation"),
         DeclareLaunchArgument('record', default_value='false', choices=FLAGS,
                               description='record an MCAP bag with mcap_recorder'),
@@ -79,7 +75,7 @@ def own_section(config: Path, node_name: str) -> Dict[str, object]:
 
 def graph_nodes(context, with_sim: bool) -> List[Node]:
     arg = context.launch_configurations
-    config = graph.config_path(arg['config'])
+    config = config_path(arg['config'])
     use_sim_time = arg['use_sim_time'] == 'true'
     record = arg['record'] == 'true'
     sim_parameters: Dict[str, object] = {}
@@ -91,20 +87,13 @@ def graph_nodes(context, with_sim: bool) -> List[Node]:
         sim_parameters['publish_clock'] = use_sim_time
     record_dir = None
     if record:
-        from nmpcb_bringup.recorder_node import default_bag_name
+        from nmpcb_bag.recorder_node import default_bag_name
         record_dir = Path(arg['record_output'] or default_bag_name())
+    adapter = not with_sim and arg['ackermann_adapter'] == 'true'
     choice = graph.GraphChoice(config=config, planner=arg['planner'], controller=arg['controller'],
                                perception=not (with_sim and arg['ground_truth'] == 'true'),
-                               record_dir=record_dir, sim_parameters=sim_parameters)
+                               record_dir=record_dir, sim_parameters=sim_parameters, ackermann_adapter=adapter)
     specs = graph.build_graph(choice, with_sim)
-    adapter = not with_sim and arg['ackermann_adapter'] == 'true'
-    if adapter and graph.available(ADAPTER.module):
-        specs.append(NodeSpec(ADAPTER.name, ADAPTER.module, config))
-        # One publisher on `drive`: the adapter's, which has the watchdog.
-        for spec in specs:
-            if spec.name == graph.CONTROLLER:
-                spec.parameters['publish_drive'] = False
-    _require(specs, choice, with_sim, adapter)
 
     namespace = arg['namespace']
     remappings = [(topic, arg[name]) for name, topic in DRIVER_TOPICS.items()]
@@ -119,33 +108,10 @@ def graph_nodes(context, with_sim: bool) -> List[Node]:
         if spec.name != graph.SIM:
             per_run['use_sim_time'] = use_sim_time
         parameters.append(per_run)
-        nodes.append(Node(package=package_of(spec), executable=executable_of(spec), name=spec.name,
+        nodes.append(Node(package=graph.package_of(spec), executable=spec.name, name=spec.name,
                           namespace=namespace, parameters=parameters, remappings=remappings,
                           prefix=f'nice -n {spec.niceness}' if spec.niceness else None, output='screen'))
     return nodes
-
-
-def package_of(spec: NodeSpec) -> str:
-    return spec.module.partition('.')[0]
-
-
-def executable_of(spec: NodeSpec) -> str:
-    # Every nmpcb node's console script is named as the node (graph.py's table relies on it).
-    return spec.name
-
-
-def _require(specs: List[NodeSpec], choice, with_sim: bool, adapter: bool) -> None:
-    """build_graph leaves out nodes whose package is not installed; a launch must not start a
-    car without its planner or controller, so any missing node is an error here."""
-    wanted = {graph.PLANNERS[choice.planner][0], graph.CONTROLLER}
-    wanted |= {graph.PERCEPTION} if choice.perception else set()
-    wanted |= {graph.RECORDER} if choice.record_dir is not None else set()
-    wanted |= {graph.SIM} if with_sim else set()
-    wanted |= {ADAPTER.name} if adapter else set()
-    missing = sorted(wanted - {s.name for s in specs})
-    if missing:
-        raise RuntimeError(f'nmpcb: not installed in this workspace: {", ".join(missing)} '
-                           '(build and source the workspace that has them)')
 
 
 def graph_launch_description(with_sim: bool) -> LaunchDescription:

@@ -1,1 +1,2 @@
-"""The nmpcb command, launch files, MCAP recorder/replayer, offline checker and benchmarks."""
+"""The nmpcb command (`cli`), the launcher (`launcher`), the graph table (`graph`), `nmpcb demo`
+and `nmpcb robot` (`demo`); launch files in launch/, configs in config/."""

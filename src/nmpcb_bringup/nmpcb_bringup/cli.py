@@ -9,21 +9,26 @@ import os
 import sys
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
-
 BENCHES = {
-    'sim': 'nmpcb_bringup.bench.sim',
-    'controller': 'nmpcb_bringup.bench.controller',
-    'perception': 'nmpcb_perception.bench',
-    'planner': 'nmpcb_bringup.bench.planner',
-    'tables': 'nmpcb_bringup.bench.tables',
-    'soak': 'nmpcb_bringup.bench.soak',
+    'sim': 'nmpcb_evaluation.bench.sim',
+    'controller': 'nmpcb_evaluation.bench.controller',
+    'perception': 'nmpcb_evaluation.bench.perception',
+    'planner': 'nmpcb_evaluation.bench.planner',
+    'tables': 'nmpcb_evaluation.bench.tables',
+    'soak': 'nmpcb_evaluation.bench.soak',
 }
 
 
 def _cmd_test(args: argparse.Namespace) -> int:
     import pytest
-    return pytest.main(['-c', str(REPO_ROOT / 'pytest.ini'), str(REPO_ROOT / 'tests'), *args.pytest_args])
+
+    from nmpcb_common.paths import source_checkout
+    root = source_checkout()
+    if root is None:
+        print('nmpcb test: the suite runs from a source checkout (its tests/ folder); this is an install',
+              file=sys.stderr)
+        return 2
+    return pytest.main(['-c', str(root / 'pytest.ini'), str(root / 'tests'), *args.pytest_args])
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -37,14 +42,15 @@ def _cmd_robot(args: argparse.Namespace) -> int:
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
-    from nmpcb_bringup.recorder_node import record, record_arguments
+    from nmpcb_bag.recorder_node import record, record_arguments
     return record(record_arguments(args.output or '', args.topics, args.exclude or '',
                                    args.compression, args.max_bag_size, args.max_bag_duration))
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from nmpcb_bringup.bag.reader import BagError
-    from nmpcb_bringup.replay import main as replay_main, replay_arguments
+    from nmpcb_bag.reader import BagError
+    from nmpcb_bag.replay import main as replay_main
+    from nmpcb_bag.replay import replay_arguments
     try:
         kwargs = replay_arguments(args.bag, args.rate, args.start_offset, args.topics, args.remap,
                                   args.loop, args.clock)
@@ -55,9 +61,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from nmpcb_bringup.bag.reader import BagError
-    from nmpcb_bringup.check import CheckLimits, run_check, summary_lines, vehicle_from_config
-    from nmpcb_bringup.graph import config_path
+    from nmpcb_bag.check import CheckLimits, run_check, summary_lines, vehicle_from_config
+    from nmpcb_bag.reader import BagError
+    from nmpcb_common.config import config_path
     bag = Path(args.bag)
     out = Path(args.out) if args.out else (bag if bag.is_dir() else bag.parent) / 'check'
     try:
@@ -104,8 +110,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _graph_arguments(parser: argparse.ArgumentParser, config: str) -> None:
     parser.add_argument('--config', default=config, help='config name (sim_paper, robot_small) or YAML path')
-    parser.add_argument('--planner', default='neural_dubins', choices=['neural_dubins', 'dubins', 'rda'])
-    parser.add_argument('--controller', default='mdd1', choices=['mdd1', 'mdd2', 'mpc_dcbf'])
+    from nmpcb_bringup.graph import CONTROLLERS, PLANNERS
+    parser.add_argument('--planner', default='neural_dubins', choices=list(PLANNERS))
+    parser.add_argument('--controller', default='mdd1', choices=list(CONTROLLERS))
     parser.add_argument('--out', help='output folder (default: runs/<date>)')
     parser.add_argument('--no-record', action='store_true', help='do not record an MCAP bag')
     parser.add_argument('--seed', type=int, default=0)
@@ -124,10 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
                       help="embedded name, YAML path, or 'square'/'line' (generated with --seed)")
     demo.add_argument('--ground-truth', action='store_true',
                       help='feed the sim\'s true obstacles instead of perception')
-    demo.set_defaults(func=_cmd_demo)
+    demo.set_defaults(func=_cmd_demo, ackermann_adapter=False)
 
     robot = sub.add_parser('robot', help='the stack without the simulator, for real drivers')
     _graph_arguments(robot, 'robot_small')
+    robot.add_argument('--ackermann-adapter', action='store_true',
+                       help='also start ackermann_adapter: cmd_vel -> drive (AckermannDriveStamped) for such drivers')
     robot.set_defaults(func=_cmd_robot, ground_truth=False)
 
     record = sub.add_parser('record', help='record topics to an MCAP bag folder until Ctrl-C')

@@ -18,7 +18,7 @@ DEFAULT_DATA = 'data/planner'
 
 
 def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argparse.ArgumentParser) -> None:
-    from nmpcb_planner.dataset import DatasetParams
+    from nmpcb_evaluation.expert_data import DatasetParams
     d = DatasetParams()
     dataset_parser.add_argument('--out', default=DEFAULT_DATA, help='data folder (shards go under train/ and test/)')
     dataset_parser.add_argument('--train', type=int, default=d.train, help='training instances to attempt')
@@ -56,15 +56,15 @@ def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argpars
 
 
 def _vehicle(config: str):
-    from nmpcb_bringup.graph import config_params, config_path
-    from nmpcb_sim.vehicle import VehicleParams
+    from nmpcb_common.config import config_params, config_path
+    from nmpcb_common.vehicle import VehicleParams
     return config_params(config_path(config), VehicleParams, '/**', 'vehicle.')
 
 
 def run_dataset(args: argparse.Namespace) -> int:
-    from nmpcb_bringup.graph import config_params, config_path
-    from nmpcb_planner.dataset import DatasetParams, generate
-    from nmpcb_planner.expert import ExpertParams
+    from nmpcb_common.config import config_params, config_path
+    from nmpcb_evaluation.expert import ExpertParams
+    from nmpcb_evaluation.expert_data import DatasetParams, generate
     from nmpcb_planner.planner import PlannerParams
     speed = config_params(config_path(args.config), PlannerParams, 'neural_dubins_planner', 'planner.').reference_speed
     params = DatasetParams(train=args.train, test=args.test, shard_size=args.shard_size, workers=args.workers,

@@ -9,21 +9,24 @@ from pathlib import Path
 from typing import Dict, Optional
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
-from nmpcb_bringup.graph import CONTROLLER, GraphChoice, build_graph, config_path
+from nmpcb_bringup.graph import CONTROLLER, GraphChoice, NotInstalled, build_graph
 from nmpcb_bringup.launcher import ProcessGroup, crashed, ros_environment
-from nmpcb_sim.rosutil import LATCHED_QOS, RELIABLE_QOS
-from nmpcb_sim.scenario import GENERATORS, ScenarioError, load_scenario, make_scenario
+from nmpcb_common.config import config_path
+from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS
+from nmpcb_common.scenario import ScenarioError
+from nmpcb_sim.generators import GENERATORS, load_scenario, make_scenario
 
 END_STATES = {'goal_reached', 'collision', 'timeout', 'out_of_bounds'}
 STARTUP_ALLOWANCE_S = 30.0
 
 
-def default_run_dir(root: Path) -> Path:
-    return root / 'runs' / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+def default_run_dir() -> Path:
+    """runs/<date>-<time> under the current directory, as ros2 bag names its bags."""
+    return Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
 
 
 def _proc_status_mb(pid: int, field: str) -> Optional[float]:
@@ -104,8 +107,8 @@ def _prepare_scenario(spec: str, seed: int, out: Path) -> tuple:
 
 def _check_bag(bag: Path, config: Path, scenario, out: Path) -> dict:
     """`nmpcb check` on the bag the run wrote; its verdict goes into the run summary."""
-    from nmpcb_bringup.bag.reader import BagError
-    from nmpcb_bringup.check import CheckLimits, run_check, vehicle_from_config
+    from nmpcb_bag.check import CheckLimits, run_check, vehicle_from_config
+    from nmpcb_bag.reader import BagError
     limits = CheckLimits(goal_tolerance=scenario.goal_tolerance) if scenario else CheckLimits()
     try:
         result, _ = run_check(bag, vehicle_from_config(config), out, limits)
@@ -116,8 +119,7 @@ def _check_bag(bag: Path, config: Path, scenario, out: Path) -> dict:
 
 
 def run_graph(args, with_sim: bool) -> int:
-    root = Path(__file__).resolve().parents[3]
-    out = Path(args.out) if args.out else default_run_dir(root)
+    out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
     try:
         config = config_path(args.config)
@@ -136,8 +138,12 @@ def run_graph(args, with_sim: bool) -> int:
     choice = GraphChoice(config=config, planner=args.planner, controller=args.controller,
                          perception=not args.ground_truth,
                          record_dir=None if args.no_record else out / 'bag',
-                         sim_parameters=sim_parameters)
-    specs = build_graph(choice, with_sim)
+                         sim_parameters=sim_parameters, ackermann_adapter=args.ackermann_adapter)
+    try:
+        specs = build_graph(choice, with_sim)
+    except NotInstalled as err:
+        print(err, file=sys.stderr)
+        return 2
     env = ros_environment()
     print(f'nmpcb: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} '
           f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; '

@@ -20,10 +20,18 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from nmpcb_controller.ocp import (FEASIBLE_STATUS, PAD_OFFSET, MpcParams, MpcProblem, Solution, effective_inclusion_radius,
-                                  stop_reach)
-from nmpcb_sim.geometry import Circle, ConvexPolygon, wrap_angle
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_common.geometry import ConvexPolygon, wrap_angle
+from nmpcb_common.obstacles import ObstacleSet, PackedPolygons
+from nmpcb_common.vehicle import VehicleParams
+from nmpcb_controller.ocp import (
+    FEASIBLE_STATUS,
+    PAD_OFFSET,
+    MpcParams,
+    MpcProblem,
+    Solution,
+    effective_inclusion_radius,
+    stop_reach,
+)
 
 # Plans are checked against contact with a little slack for the solver's own tolerance.
 PLAN_CHECK_SLACK = 1e-3
@@ -44,23 +52,6 @@ class ControlOutput:
     fallback: bool
     reason: str                  # '' when the solve was used
     obstacles: int               # obstacles in the OCP this step
-
-
-def sample_reference(times: np.ndarray, poses: np.ndarray, speeds: np.ndarray, now: float,
-                     steps: int, dt: float) -> np.ndarray:
-    """The reference (steps+1, 4) [x, y, v, theta] at now + k dt from a time-parametrised path:
-    linear interpolation (headings unwrapped); past the end, the last pose at zero speed."""
-    times = np.asarray(times, dtype=float)
-    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
-    t = now + dt * np.arange(steps + 1)
-    if len(times) == 1:
-        ref = np.tile([poses[0, 0], poses[0, 1], 0.0, poses[0, 2]], (steps + 1, 1))
-        return ref
-    heading = np.unwrap(poses[:, 2])
-    ref = np.column_stack([np.interp(t, times, poses[:, 0]), np.interp(t, times, poses[:, 1]),
-                           np.interp(t, times, speeds), np.interp(t, times, heading)])
-    ref[t >= times[-1], 2] = 0.0
-    return ref
 
 
 def footprint_corners(vehicle: VehicleParams, states: np.ndarray) -> np.ndarray:
@@ -172,64 +163,9 @@ class CertifiedStop:
     steer_hold: float
 
 
-class PackedPolygons:
-    """Convex polygons packed edge by edge (and padded to one vertex count, the last vertex and
-    facet repeated), so that the signed distances of many points to all of them, and the contact
-    tests of many rectangles, take a handful of numpy calls (these run every control step)."""
-
-    def __init__(self, polygons: Sequence[ConvexPolygon]):
-        self.polygons = list(polygons)
-        counts = [len(p.vertices) for p in self.polygons]
-        self._starts = np.cumsum([0] + counts[:-1]).astype(int)
-        if self.polygons:
-            most = max(counts)
-            pad = [np.minimum(np.arange(most), n - 1) for n in counts]
-            self._pv = np.stack([p.vertices[i] for p, i in zip(self.polygons, pad)])    # (P, F, 2)
-            self._pA = np.stack([p.A[i] for p, i in zip(self.polygons, pad)])
-            self._pb = np.stack([p.b[i] for p, i in zip(self.polygons, pad)])          # (P, F)
-            self._a = np.vstack([p.vertices for p in self.polygons])
-            self._ab = np.vstack([np.roll(p.vertices, -1, axis=0) - p.vertices for p in self.polygons])
-            self._A = np.vstack([p.A for p in self.polygons])
-            self._b = np.concatenate([p.b for p in self.polygons])
-            self._ab2 = np.einsum('nk,nk->n', self._ab, self._ab)
-
-    def __len__(self) -> int:
-        return len(self.polygons)
-
-    def touches(self, corners: np.ndarray, subset: np.ndarray, margin: float = PLAN_CHECK_SLACK) -> np.ndarray:
-        """(len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon:
-        separating-axis test on the polygon's normals and the rectangle's two axes. A gap along an
-        axis is at most the true distance, so `False` proves the margin is kept."""
-        A, b, V = self._pA[subset], self._pb[subset], self._pv[subset]
-        P, F, T = len(A), A.shape[1], len(corners)
-        # Plain matrix products (einsum is slow at these sizes).
-        facet = (corners.reshape(-1, 2) @ A.reshape(-1, 2).T).reshape(T, 4, P, F) - b
-        apart = (facet.min(axis=1) > margin).any(axis=2).T                        # (P, T)
-        edges = corners[:, [1, 2]] - corners[:, [0, 1]]                              # (T, 2, 2)
-        axes = edges / np.linalg.norm(edges, axis=2, keepdims=True)
-        lo = np.einsum('tak,tak->ta', corners[:, [0, 1]], axes)
-        hi = np.einsum('tak,tak->ta', corners[:, [1, 2]], axes)
-        proj = (V.reshape(-1, 2) @ axes.reshape(-1, 2).T).reshape(P, F, T, 2)
-        apart |= ((proj.min(axis=1) > hi + margin) | (proj.max(axis=1) < lo - margin)).any(axis=2)
-        return ~apart
-
-    def signed_distance(self, points: np.ndarray, subset: Optional[np.ndarray] = None) -> np.ndarray:
-        """(len(polygons) or len(subset), M) exact signed distances of points (M, 2)."""
-        pts = np.atleast_2d(points)
-        if not self.polygons:
-            return np.zeros((0, len(pts)))
-        ap = pts[None, :, :] - self._a[:, None, :]                              # (E, M, 2)
-        t = np.clip(np.einsum('emk,ek->em', ap, self._ab) / self._ab2[:, None], 0.0, 1.0)
-        gap = ap - t[..., None] * self._ab[:, None, :]
-        d_edge = np.minimum.reduceat(np.sqrt(np.einsum('emk,emk->em', gap, gap)), self._starts, axis=0)
-        outside = np.maximum.reduceat(pts @ self._A.T - self._b[None, :], self._starts, axis=1).T > 0
-        d = np.where(outside, d_edge, -d_edge)
-        return d if subset is None else d[subset]
-
-
 class MpcController:
     """`step(state, reference, obstacles, now)` -> ControlOutput. state [x, y, v, theta] of the
-    rear-axle centre, reference (N+1, 4) [x, y, v, theta] at now + k dt (see sample_reference),
+    rear-axle centre, reference (N+1, 4) [x, y, v, theta] at now + k dt (see Plan.sample),
     obstacles a sequence of ConvexPolygon / Circle (ids: stable keys for them, so that their dual
     variables carry over between steps; default: the objects' identities), now in seconds."""
 
@@ -244,9 +180,8 @@ class MpcController:
         self.fallbacks: Counter = Counter()
         self.solve_failures: Counter = Counter()
         self.accepted_unconverged = 0      # solves used as feasible though not converged
-        self._packed: Optional[PackedPolygons] = None
-        self._packed_key: tuple = ()
-        self._packed_source: list = []
+        self._obstacles = ObstacleSet(params.circle_sides)
+        self._packed = self._obstacles.packed
         self.reset()
 
     def reset(self) -> None:
@@ -262,13 +197,7 @@ class MpcController:
     # --- obstacles ----------------------------------------------------------------------
 
     def _pack(self, obstacles, ids) -> PackedPolygons:
-        """The obstacle set as polygons (circles circumscribed), rebuilt only when it changes."""
-        key = tuple(ids)
-        if self._packed is None or self._packed_key != key or any(
-                a is not b for a, b in zip(self._packed_source, obstacles)):
-            self._packed = PackedPolygons([o.as_polygon(self.params.circle_sides) if isinstance(o, Circle) else o
-                                           for o in obstacles])
-            self._packed_key, self._packed_source = key, list(obstacles)
+        self._packed = self._obstacles.update(obstacles, ids)
         return self._packed
 
     def _in_range(self, centres, packed: PackedPolygons, ids, ahead=None) -> Tuple[List[tuple], np.ndarray]:
@@ -348,10 +277,8 @@ class MpcController:
                 position = {f: i for i, f in enumerate(old)}
                 facet_source[s, :len(facets)] = [position.get(f, -1) for f in facets]
         polygons = [poly for _, _, poly, _ in ordered]
-        if p.formulation == 'mdd2':
-            h = problem.distances(state, polygons) if polygons else np.zeros((0, 1))
-        else:
-            h = np.array([disc for *_, disc in ordered]).reshape(-1, problem.D)
+        disc = np.array([d for *_, d in ordered]).reshape(-1, len(self.cover.offsets))
+        h = problem.block.distances(state, polygons, disc)
         warm = problem.warm_start(state, self._previous_input, guess, A, b,
                                   self._last if self._plan_age(now) is not None else None,
                                   slot_source, facet_source)

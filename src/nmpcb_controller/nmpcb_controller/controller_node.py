@@ -7,21 +7,28 @@ odometry predicted over its age and the commands in flight."""
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
-from typing import Optional, Tuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
 
-from nmpcb_controller.controller import ControlOutput, MpcController, sample_reference
+from nmpcb_common.inputs import PlanningInputs
+from nmpcb_common.msgconv import path_to_plan, plan_to_path
+from nmpcb_common.node import (
+    LATEST_QOS,
+    RELIABLE_QOS,
+    Diagnostics,
+    declare_dataclass,
+    declare_vehicle,
+    report_unknown_parameters,
+    spin_node,
+)
+from nmpcb_common.plan import Plan
+from nmpcb_controller.controller import ControlOutput, MpcController
 from nmpcb_controller.ocp import MpcParams
-from nmpcb_sim.msgconv import quaternion_to_yaw, seconds_to_stamp, stamp_to_seconds, yaw_to_quaternion
-from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, PlanningInputs, declare_dataclass,
-                               declare_vehicle, report_unknown_parameters, spin_node)
 
 try:    # ackermann_msgs is not everywhere (not in the PyPI wheels); `drive` only where it is
     from ackermann_msgs.msg import AckermannDriveStamped
@@ -49,22 +56,6 @@ class ControllerNodeParams:
                 and 0 <= self.command_latency < 1.0 / self.control_rate):
             raise ValueError('control_rate and odom_timeout must be positive, goal_tolerance >= 0, '
                              'command_latency in [0, 1 / control_rate)')
-
-
-def plan_from_path(msg: Path) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(times, poses [x, y, theta], speeds) of a time-parametrised Path; speeds from consecutive
-    poses and stamps, signed by the heading (reverse negative), zero at the end. None if unusable."""
-    if not msg.poses:
-        return None
-    times = np.array([stamp_to_seconds(p.header.stamp) for p in msg.poses])
-    poses = np.array([[p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)]
-                      for p in msg.poses])
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(poses))) or np.any(np.diff(times) <= 0):
-        return None
-    step = np.diff(poses[:, :2], axis=0)
-    heading = np.column_stack([np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])])
-    speeds = np.append(np.einsum('ij,ij->i', step, heading) / np.diff(times), 0.0)
-    return times, poses, speeds
 
 
 class ControllerNode(Node):
@@ -102,7 +93,7 @@ class ControllerNode(Node):
         return self.inputs.now()
 
     def _on_plan(self, msg: Path) -> None:
-        plan = plan_from_path(msg)
+        plan = path_to_plan(msg)
         if plan is None:
             self.diag.count('plan_rejected')
             return
@@ -127,14 +118,13 @@ class ControllerNode(Node):
         if self._plan is None:
             self._brake('no_plan')
             return
-        times, poses, speeds = self._plan
         state = self.inputs.state
-        if np.hypot(*(poses[-1, :2] - state[:2])) <= self.p.goal_tolerance:
+        if np.hypot(*(self._plan.end[:2] - state[:2])) <= self.p.goal_tolerance:
             self._brake('at_goal')
             return
         p = self.mpc_params
         applies = now + self.p.command_latency
-        reference = sample_reference(times, poses, speeds, applies, p.horizon, p.dt)
+        reference = self._plan.sample(applies, p.horizon, p.dt)
         out = self.controller.step(state, reference, self.inputs.polygons, applies, self.inputs.ids,
                                    state_time=self.inputs.state_time)
         self._publish(out.speed, out.yaw_rate, out.steer, out.accel)
@@ -164,17 +154,8 @@ class ControllerNode(Node):
             self.drive_pub.publish(drive)
 
     def _publish_local_plan(self, out: ControlOutput) -> None:
-        msg = Path()
-        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), self.p.odom_frame
-        start = self._now()
-        for k, (x, y, _, theta) in enumerate(out.horizon):
-            pose = PoseStamped()
-            pose.header.frame_id = self.p.odom_frame
-            pose.header.stamp = seconds_to_stamp(start + k * self.mpc_params.dt)
-            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
-            pose.pose.orientation = yaw_to_quaternion(float(theta))
-            msg.poses.append(pose)
-        self.local_plan_pub.publish(msg)
+        horizon = Plan.of_states(out.horizon, self._now(), self.mpc_params.dt)
+        self.local_plan_pub.publish(plan_to_path(horizon, self.p.odom_frame, self.get_clock().now().to_msg()))
 
     def _report(self, out: ControlOutput) -> None:
         d = self.diag

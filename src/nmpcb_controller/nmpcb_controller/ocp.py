@@ -1,18 +1,8 @@
 """The optimal control problem of the paper, built once on CasADi and solved many times.
 
-One builder, three obstacle-avoidance blocks (`formulation`):
-
-- ``mdd1`` (MDD-I, default): points along the car's axis, each with a disc that covers its share
-  of the true rectangle, against convex polygons through the dual of the point-to-polygon
-  distance (eq. 13): (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j) with
-  ||A^T lam|| <= 1, lam >= 0 (the rolled-out eq. 24, plain distance on both sides, m_j = disc
-  radius + clearance margin).
-- ``mdd2`` (MDD-II, Thirugnanam et al. 2022): the car's rectangle against polygons through the
-  polytope-to-polytope dual: -g_R^T mu + (A t(x_k) - b)^T lam - m >= omega gamma^k (h_i - m),
-  G_R^T mu + R(theta)^T A^T lam = 0, ||A^T lam|| <= 1, lam, mu >= 0.
-- ``mpc_dcbf`` (eq. 7): the primal DCBF h(x_k) - m >= omega gamma (h(x_{k-1}) - m) with h a
-  smooth (log-sum-exp) maximum of the facet distances of each disc centre: the paper's slow
-  baseline, kept as it is.
+One builder for the states, inputs, dynamics (eq. 25), costs (eq. 26) and the relaxation omega;
+the obstacle-avoidance constraints come from the formulation's block (nmpcb_controller.formulations:
+``mdd1``, MDD-I, the default; ``mdd2``, MDD-II; ``mpc_dcbf``, the primal DCBF baseline).
 
 Decision variables are ordered stage by stage (x_0, u_0, x_1, u_1, ..., x_N) and the constraints
 as dynamics-then-path per stage, so that fatrop can use the OCP structure; the state carries the
@@ -31,17 +21,17 @@ import os
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
 import casadi as ca
 import numpy as np
 
-from nmpcb_sim.geometry import polygon_distance
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_common.vehicle import VehicleParams
+from nmpcb_controller import formulations
+from nmpcb_controller.formulations.block import Cover
 
-FORMULATIONS = ('mdd1', 'mdd2', 'mpc_dcbf')
 # Solution.status of an unconverged solve used because its iterate is feasible.
 FEASIBLE_STATUS = 'feasible_unconverged'
 SOLVERS = ('ipopt_default', 'ipopt', 'ipopt_jit', 'fatrop', 'fatrop_jit')
@@ -56,7 +46,7 @@ PAD_OFFSET = 100.0
 class MpcParams:
     """Every tunable of the controller (defaults: the paper's values where it gives them)."""
 
-    formulation: str = field(default='mdd1', metadata={'doc': 'mdd1 | mdd2 | mpc_dcbf'})
+    formulation: str = field(default='mdd1', metadata={'doc': ' | '.join(formulations.NAMES)})
     solver: str = field(default='fatrop_jit', metadata={
         'doc': 'ipopt_default (the paper: default options, cold start) | ipopt | ipopt_jit | fatrop | fatrop_jit'})
     horizon: int = field(default=11, metadata={'doc': 'N, prediction steps'})
@@ -100,12 +90,11 @@ class MpcParams:
                "(the car holds it this long, then brakes); 0 = trust the next command to come"})
 
     def __post_init__(self):
-        if self.formulation not in FORMULATIONS:
-            raise ValueError(f'formulation must be one of {FORMULATIONS}, got {self.formulation!r}')
+        chosen = formulations.formulation(self.formulation)
         if self.solver not in SOLVERS:
             raise ValueError(f'solver must be one of {SOLVERS}, got {self.solver!r}')
-        if self.formulation == 'mpc_dcbf' and self.solver.startswith('fatrop'):
-            raise ValueError('mpc_dcbf couples consecutive stages in its constraint; use an ipopt solver')
+        if chosen.couples_stages and self.solver.startswith('fatrop'):
+            raise ValueError(f'{self.formulation} couples consecutive stages in its constraint; use an ipopt solver')
         if not 1 <= self.cbf_horizon <= self.horizon - 1:
             raise ValueError('cbf_horizon must lie in [1, horizon - 1]')
         if not 0 <= self.gamma < 1:
@@ -124,12 +113,6 @@ class MpcParams:
                              'fallback_steps >= 0, circle_sides >= 3')
 
 
-def formulation_overrides(formulation: str) -> dict:
-    """The parameters a formulation needs beside `formulation` itself: MPC-DCBF couples
-    consecutive stages, which fatrop cannot take, so it runs with IPOPT as the paper ran it."""
-    return {'formulation': formulation, **({'solver': 'ipopt_default'} if formulation == 'mpc_dcbf' else {})}
-
-
 def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
     """How far obstacles matter to the car now: what the horizon can reach at top speed, plus
     the braking distance (an obstacle must be seen before the car is committed to it), plus the
@@ -141,27 +124,6 @@ def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
 def effective_inclusion_radius(params: MpcParams, vehicle: VehicleParams) -> float:
     """D_safe: the parameter, or `stop_reach` when it is 0 (auto)."""
     return params.inclusion_radius if params.inclusion_radius > 0 else stop_reach(params, vehicle)
-
-
-@dataclass(frozen=True)
-class Cover:
-    """Points along the car's axis (offsets from the rear axle) and the disc radius around each
-    that together cover the true rectangle; the OCP keeps each disc the margin off obstacles."""
-
-    offsets: np.ndarray
-    radius: float
-
-    @classmethod
-    def of(cls, vehicle: VehicleParams, discs: int) -> 'Cover':
-        piece = vehicle.length / discs
-        offsets = -vehicle.rear_overhang + piece * (np.arange(discs) + 0.5)
-        return cls(offsets, float(np.hypot(piece / 2, vehicle.width / 2)))
-
-    def centres(self, states: np.ndarray) -> np.ndarray:
-        """Disc centres (..., D, 2) for states (..., >=4) of [x, y, v, theta]."""
-        states = np.asarray(states, dtype=float)
-        heading = np.stack([np.cos(states[..., 3]), np.sin(states[..., 3])], axis=-1)
-        return states[..., None, :2] + self.offsets[:, None] * heading[..., None, :]
 
 
 class _Layout:
@@ -201,8 +163,9 @@ class Solution:
     problem: 'MpcProblem'
 
 
-_SLOT_VARS = ('omega', 'lam', 'mu')
-_SLOT_CONS = ('cbf', 'dual_norm', 'separation')
+# Variables and constraints not of an obstacle slot; every other block is one slot's.
+_STAGE_VARS = ('x', 'u')
+_STAGE_CONS = ('dyn', 'init', 'steer_rate')
 
 
 class MpcProblem:
@@ -217,13 +180,8 @@ class MpcProblem:
         self.params = params
         self.vehicle = vehicle
         self.cover = Cover.of(vehicle, params.footprint_discs)
-        p = params
-        self.K, self.S = slots, p.facets_per_obstacle
-        self.D = 1 if p.formulation == 'mdd2' else p.footprint_discs
-        if p.formulation == 'mdd2':
-            self.margins = np.array([p.clearance_margin])
-        else:
-            self.margins = np.full(self.D, self.cover.radius + p.clearance_margin)
+        self.block = formulations.load(params.formulation)(params, vehicle, self.cover)
+        self.K, self.S, self.D = slots, params.facets_per_obstacle, self.block.columns
         self._build()
 
     # --- construction -------------------------------------------------------------------
@@ -284,8 +242,9 @@ class MpcProblem:
                 path.append(('init', Xk - ca.vertcat(x0, u_prev), NX, 0.0, 0.0))
             path.append(('steer_rate', Uk[1] - Xk[5], 1, -rate, rate))
             if 1 <= k <= Nc and K > 0:
-                extra, omega, blocks = self._obstacle_block(k, Xk, Xprev, x0, A, b, h, var)
-                nu_k += extra
+                omega = var('omega', k, K, 0.0, np.inf)
+                extra, blocks = self.block.stage(k, K, S, Xk, Xprev, A, b, h, omega, var)
+                nu_k += K + extra
                 path.extend(blocks)
                 cost += p.weight_slack * ca.sumsqr(omega - 1)
             nu_stage.append(nu_k)
@@ -327,73 +286,6 @@ class MpcProblem:
         for i, name in enumerate(self._solver.name_out()):
             self._buffer.set_res(i, memoryview(self._out[name]))
 
-    def _obstacle_block(self, k, Xk, Xprev, x0, A, b, h, var):
-        """Variables and constraints of stage k (1 <= k <= N_CBF) for every slot."""
-        p, veh = self.params, self.vehicle
-        K, S, D = self.K, self.S, self.D
-        bound = p.dual_bound
-        omega = var('omega', k, K, 0.0, np.inf)
-        count = K
-        blocks = []
-        decay = p.gamma ** k
-        if p.formulation == 'mdd1':
-            # One dual vector per obstacle and step, shared by the discs: a single separating
-            # hyperplane with every disc on the far side (any feasible lam bounds each distance
-            # from below, so sharing is safe, and it halves the variables).
-            lam = var('lam', k, (K, S), 0.0, bound)
-            count += K * S
-            cbf, norm = [], []
-            for i in range(K):
-                Ai, bi, li = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S], lam[i * S:(i + 1) * S]
-                for j in range(D):
-                    c = self._centre(Xk, self.cover.offsets[j])
-                    m = self.margins[j]
-                    cbf.append(ca.dot(ca.mtimes(Ai, c) - bi, li) - m - omega[i] * decay * (h[i * D + j] - m))
-                norm.append(ca.sumsqr(ca.mtimes(Ai.T, li)))
-            blocks += [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf),
-                       ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]
-        elif p.formulation == 'mdd2':
-            lam = var('lam', k, (K, S), 0.0, bound)
-            mu = var('mu', k, (K, 4), 0.0, bound)
-            count += K * (S + 4)
-            G = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-            gr = np.array([veh.length / 2, veh.width / 2, veh.length / 2, veh.width / 2])
-            centre = self._centre(Xk, veh.length / 2 - veh.rear_overhang)
-            th = Xk[3]
-            rot_t = ca.vertcat(ca.horzcat(ca.cos(th), ca.sin(th)), ca.horzcat(-ca.sin(th), ca.cos(th)))
-            cbf, sep, norm = [], [], []
-            m = self.margins[0]
-            for i in range(K):
-                Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S]
-                li, mi = lam[i * S:(i + 1) * S], mu[i * 4:(i + 1) * 4]
-                dist = -ca.dot(gr, mi) + ca.dot(ca.mtimes(Ai, centre) - bi, li)
-                cbf.append(dist - m - omega[i] * decay * (h[i] - m))
-                sep.append(ca.mtimes(G.T, mi) + ca.mtimes(rot_t, ca.mtimes(Ai.T, li)))
-                norm.append(ca.sumsqr(ca.mtimes(Ai.T, li)))
-            blocks += [('cbf', ca.vertcat(*cbf), (K, 1), 0.0, np.inf),
-                       ('separation', ca.vertcat(*sep), (K, 2), 0.0, 0.0),
-                       ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]
-        else:
-            cbf = []
-            for i in range(K):
-                Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S]
-                for j in range(D):
-                    m = self.margins[j]
-                    hk = self._smooth_distance(Ai, bi, self._centre(Xk, self.cover.offsets[j]))
-                    hp = self._smooth_distance(Ai, bi, self._centre(Xprev, self.cover.offsets[j]))
-                    # Eq. (7): h(x_k) >= omega gamma h(x_{k-1}), both sides minus the margin.
-                    cbf.append(hk - m - omega[i] * p.gamma * (hp - m))
-            blocks.append(('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf))
-        return count, omega, blocks
-
-    @staticmethod
-    def _centre(X, offset):
-        return ca.vertcat(X[0] + offset * ca.cos(X[3]), X[1] + offset * ca.sin(X[3]))
-
-    def _smooth_distance(self, Ai, bi, c):
-        kappa = self.params.dcbf_sharpness
-        return ca.log(ca.sum1(ca.exp(kappa * (ca.mtimes(Ai, c) - bi)))) / kappa
-
     def _make_solver(self):
         p = self.params
         plugin = 'fatrop' if p.solver.startswith('fatrop') else 'ipopt'
@@ -422,14 +314,11 @@ class MpcProblem:
 
     def _compiled(self, plugin: str, opts: dict) -> str:
         """The NLP's functions compiled to a shared library (gcc -O2), cached on disk by a hash
-        of everything that shapes them, so that a restart does not pay the compiler again."""
-        runtime_only = {'solver', 'deadline', 'fallback_steps', 'stop_margin', 'stop_check_spacing', 'driver_timeout',
-                        'max_iter', 'tolerance',
-                        'acceptable_tolerance', 'feasible_tolerance', 'inclusion_radius', 'max_obstacles', 'circle_sides',
-                        'codegen_dir'}
-        shape = {f.name: getattr(self.params, f.name) for f in fields(self.params) if f.name not in runtime_only}
-        key = hashlib.sha1(repr((ca.__version__, plugin, self.K, sorted(shape.items()),
-                                 self.vehicle)).encode()).hexdigest()[:16]
+        of the NLP itself (its expression graph, the solver and its structure, the CasADi
+        version), so that a restart does not pay the compiler again and a changed problem
+        never runs an old library."""
+        nlp = ca.Function('nlp', [self._nlp['x'], self._nlp['p']], [self._nlp['f'], self._nlp['g']])
+        key = hashlib.sha1(repr((ca.__version__, plugin, self._structure, nlp.serialize())).encode()).hexdigest()[:16]
         directory = Path(self.params.codegen_dir or Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
                          / 'nmpcb' / 'codegen')
         library = directory / f'mpc_{key}.so'
@@ -451,15 +340,6 @@ class MpcProblem:
         return str(library)
 
     # --- numbers in, numbers out --------------------------------------------------------
-
-    def distances(self, state: np.ndarray, polygons: list) -> np.ndarray:
-        """h (len(polygons), D): exact distances at `state` in the formulation's terms: each disc
-        centre to each polygon (mdd1, mpc_dcbf), the true rectangle to each polygon (mdd2)."""
-        if self.params.formulation == 'mdd2':
-            rect = self.vehicle.footprint(state[0], state[1], state[3])
-            return np.array([polygon_distance(rect, poly) for poly in polygons]).reshape(-1, 1)
-        centres = self.cover.centres(state)
-        return np.array([poly.signed_distance(centres) for poly in polygons]).reshape(-1, self.D)
 
     def warm_start(self, state, previous_input, guess: np.ndarray, A: np.ndarray, b: np.ndarray,
                    prev: Optional[Solution], slot_source: np.ndarray, facet_source: np.ndarray):
@@ -485,19 +365,17 @@ class MpcProblem:
                 if t < 0 or t >= old.K:
                     continue
                 fresh[s] = False
-                for name in _SLOT_VARS:
-                    if name in lay:
-                        src = olay[name][_shifted(len(olay[name])), t]
-                        if name == 'lam':
-                            keep = facet_source[s] >= 0
-                            src = src[:, np.where(keep, facet_source[s], 0)]
-                            w[lay[name][:, s]] = np.where(keep, prev.w[src], 0.0)
-                            lam_x[lay[name][:, s]] = np.where(keep, prev.lam_x[src], 0.0)
-                        else:
-                            w[lay[name][:, s]], lam_x[lay[name][:, s]] = prev.w[src], prev.lam_x[src]
-                for name in _SLOT_CONS:
-                    if name in glay:
-                        lam_g[glay[name][:, s]] = prev.lam_g[oglay[name][_shifted(len(oglay[name])), t]]
+                for name in (n for n in lay if n not in _STAGE_VARS):
+                    src = olay[name][_shifted(len(olay[name])), t]
+                    if name == 'lam':     # one dual per facet: each follows its facet
+                        keep = facet_source[s] >= 0
+                        src = src[:, np.where(keep, facet_source[s], 0)]
+                        w[lay[name][:, s]] = np.where(keep, prev.w[src], 0.0)
+                        lam_x[lay[name][:, s]] = np.where(keep, prev.lam_x[src], 0.0)
+                    else:
+                        w[lay[name][:, s]], lam_x[lay[name][:, s]] = prev.w[src], prev.lam_x[src]
+                for name in (n for n in glay if n not in _STAGE_CONS):
+                    lam_g[glay[name][:, s]] = prev.lam_g[oglay[name][_shifted(len(oglay[name])), t]]
         else:
             N = self.params.horizon
             states = np.column_stack([guess[:, :2], np.full(N + 1, state[2]), guess[:, 3],
@@ -513,29 +391,7 @@ class MpcProblem:
         if 'omega' not in lay:
             return
         w[lay['omega'][:, slot]] = 1.0
-        if 'lam' not in lay:      # mpc_dcbf has no dual variables
-            return
-        stages = self.layout.stages['lam']
-        if self.params.formulation == 'mdd2':
-            veh = self.vehicle
-            th = states[stages, 3]
-            heading = np.column_stack([np.cos(th), np.sin(th)])
-            centre = states[stages, :2] + (veh.length / 2 - veh.rear_overhang) * heading
-            facet = np.argmax(centre @ A.T - b, axis=1)
-            lam = np.zeros((len(stages), self.S))
-            lam[np.arange(len(stages)), facet] = 1.0
-            # mu >= 0 on the rectangle's +x, +y, -x, -y faces with G^T mu = -R(theta)^T a_facet.
-            a = A[facet]
-            body = -np.column_stack([heading[:, 0] * a[:, 0] + heading[:, 1] * a[:, 1],
-                                     -heading[:, 1] * a[:, 0] + heading[:, 0] * a[:, 1]])
-            w[lay['mu'][:, slot]] = np.column_stack([np.maximum(body, 0), np.maximum(-body, 0)])
-            w[lay['lam'][:, slot]] = lam
-        elif self.params.formulation == 'mdd1':
-            centres = self.cover.centres(states[stages]).mean(axis=1)         # (stages, 2)
-            facet = np.argmax(centres @ A.T - b, axis=1)
-            lam = np.zeros((len(stages), self.S))
-            lam[np.arange(len(stages)), facet] = 1.0
-            w[lay['lam'][:, slot]] = lam
+        self.block.initial_duals(w, lay, self.layout.stages, slot, states, A, b)
 
     def solve(self, state, previous_input, reference, A, b, h, warm) -> Solution:
         p = np.concatenate([state, previous_input, reference.ravel(),

@@ -27,7 +27,7 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from nmpcb_sim.geometry import ConvexPolygon, wrap_angle
+from nmpcb_common.geometry import ConvexPolygon, wrap_angle
 from nmpcb_perception.polygons import HALFPLANES, Ragged, band_polygons, ray_entry
 from nmpcb_perception.segmentation import expand_ranges, line_fit
 from nmpcb_perception.view import ScanView

@@ -7,7 +7,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from nmpcb_sim.geometry import wrap_angle
+from nmpcb_common.geometry import wrap_angle
 
 # Why no pose could be given (diagnostics keys, `rejected_<reason>`).
 NO_ODOMETRY = 'no_odometry'

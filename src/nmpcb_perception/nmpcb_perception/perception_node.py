@@ -10,7 +10,6 @@ from __future__ import annotations
 import time
 from typing import Optional
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point32, PolygonInstanceStamped
 from nav_msgs.msg import Odometry
@@ -19,21 +18,20 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
+from nmpcb_common.msgconv import polygons_to_markers, quaternion_to_yaw, scan_from_msg, stamp_to_seconds
+from nmpcb_common.node import (
+    LATEST_QOS,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    Diagnostics,
+    declare_dataclass,
+    report_unknown_parameters,
+    spin_node,
+)
 from nmpcb_perception.odometry import NEWER_THAN_ODOMETRY
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanResult, ScanToPolygons
-from nmpcb_perception.scan import LaserScanData, normalise_frame
-from nmpcb_sim.msgconv import polygons_to_markers, quaternion_to_yaw, stamp_to_seconds
-from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, SENSOR_QOS, Diagnostics, declare_dataclass,
-                               report_unknown_parameters, spin_node)
-
-
-def scan_from_msg(msg: LaserScan) -> LaserScanData:
-    return LaserScanData(stamp=stamp_to_seconds(msg.header.stamp), frame_id=msg.header.frame_id,
-                         angle_min=msg.angle_min, angle_increment=msg.angle_increment,
-                         range_min=msg.range_min, range_max=msg.range_max,
-                         ranges=np.asarray(msg.ranges, dtype=np.float32),
-                         intensities_length=len(msg.intensities))
+from nmpcb_perception.scan import normalise_frame
 
 
 class PerceptionNode(Node):

@@ -14,11 +14,12 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from nmpcb_common.scan import LaserScanData
 from nmpcb_perception.memory import ObstacleMemory, TrackedPolygon
-from nmpcb_perception.polygons import Ragged
 from nmpcb_perception.odometry import PoseBuffer, compose
 from nmpcb_perception.params import PerceptionParams
-from nmpcb_perception.scan import LaserScanData, classify_beams, scan_problem
+from nmpcb_perception.polygons import Ragged
+from nmpcb_perception.scan import classify_beams, scan_problem
 from nmpcb_perception.segmentation import cluster_starts, expand_ranges, split_and_merge
 from nmpcb_perception.view import ScanView
 

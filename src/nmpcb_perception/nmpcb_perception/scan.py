@@ -1,4 +1,4 @@
-"""A laser scan as the core sees it, its sanity checks, and REP-117 classification of its beams."""
+"""A laser scan's sanity checks and the REP-117 classification of its beams."""
 from __future__ import annotations
 
 import math
@@ -6,6 +6,8 @@ from dataclasses import dataclass
 from typing import Dict, Optional
 
 import numpy as np
+
+from nmpcb_common.scan import LaserScanData
 
 # Why a whole scan is refused (diagnostics keys, `rejected_<reason>`).
 EMPTY = 'empty_ranges'
@@ -21,29 +23,6 @@ DROP_POS_INF = 'no_return'          # +Inf: nothing within range_max (free space
 DROP_NEG_INF = 'too_close'          # -Inf: closer than range_min
 DROP_BELOW_MIN = 'below_range_min'  # includes zero and negative readings
 DROP_ABOVE_MAX = 'above_range_max'
-
-
-@dataclass(frozen=True)
-class LaserScanData:
-    """The fields of a sensor_msgs/LaserScan the pipeline uses; `stamp` in seconds."""
-
-    stamp: float
-    frame_id: str
-    angle_min: float
-    angle_increment: float
-    range_min: float
-    range_max: float
-    ranges: np.ndarray
-    intensities_length: int = 0
-
-    @property
-    def bearings(self) -> np.ndarray:
-        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
-
-    @property
-    def full_circle(self) -> bool:
-        """True when the beams go all the way round, so the first and last beams are neighbours."""
-        return len(self.ranges) * self.angle_increment >= 2 * math.pi - 0.5 * self.angle_increment
 
 
 def normalise_frame(frame_id: str) -> str:

@@ -1,6 +1,6 @@
 """`dubins_planner`: the obstacle-unaware baseline node (the Dubins curve to the goal)."""
+from nmpcb_common.node import spin_node
 from nmpcb_planner.planner_node import PlannerNode
-from nmpcb_sim.rosutil import spin_node
 
 
 def main(args=None) -> None:

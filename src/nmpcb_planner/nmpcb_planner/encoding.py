@@ -18,9 +18,9 @@ from typing import Dict
 
 import numpy as np
 
+from nmpcb_common.scenario import Scenario
 from nmpcb_planner.dubins import shortest_path
 from nmpcb_planner.grid import GridParams, SceneFrame, rasterize
-from nmpcb_sim.scenario import Scenario
 
 
 @dataclass(frozen=True)

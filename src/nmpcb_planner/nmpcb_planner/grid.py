@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from nmpcb_sim.geometry import Circle, Obstacle
+from nmpcb_common.geometry import Circle, Obstacle
 
 
 @dataclass(frozen=True)

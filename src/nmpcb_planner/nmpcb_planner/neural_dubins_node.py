@@ -1,6 +1,6 @@
 """`neural_dubins_planner`: the Neural Dubins planner node (the network picks each target)."""
+from nmpcb_common.node import spin_node
 from nmpcb_planner.planner_node import PlannerNode
-from nmpcb_sim.rosutil import spin_node
 
 
 def main(args=None) -> None:

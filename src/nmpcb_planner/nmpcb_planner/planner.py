@@ -2,7 +2,7 @@
 baseline, behind one interface usable by the closed-loop runner and the node:
 
     planner = NeuralDubinsPlanner(PlannerParams(), VehicleParams())
-    reference = planner.plan(state, goal, obstacles, t)   # also planner(state, goal, obstacles, t)
+    result = planner.plan(state, goal, obstacles, t)   # result.plan; planner(...) gives the plan alone
 
 state [x, y, v, theta] of the rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon /
 Circle, t seconds. The reference is the Dubins curve from the current pose to the target,
@@ -26,12 +26,14 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
+from nmpcb_common.geometry import ConvexPolygon, Obstacle, clearance
+from nmpcb_common.plan import Plan
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import shortest_path, time_parametrize
 from nmpcb_planner.encoding import decode_target, reference_features
 from nmpcb_planner.grid import SceneFrame, rasterize
 from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
-from nmpcb_sim.geometry import ConvexPolygon, Obstacle, clearance
-from nmpcb_sim.vehicle import VehicleParams
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -57,10 +59,8 @@ class PlannerParams:
 
 
 @dataclass
-class Reference:
-    times: np.ndarray     # (M,) seconds
-    poses: np.ndarray     # (M, 3) [x, y, theta]
-    speeds: np.ndarray    # (M,) m/s
+class PlannerResult:
+    plan: Plan
     target: np.ndarray    # [x, y, theta] the plan ends at
     source: str           # network | last_target | goal | hold | refused
     fallback: str = ''    # why the network's target was not used ('' when it was)
@@ -142,10 +142,10 @@ class NeuralDubinsPlanner:
 
     # --- the step ---------------------------------------------------------------------------
 
-    def __call__(self, state, goal, obstacles, t) -> Reference:
-        return self.plan(state, goal, obstacles, t)
+    def __call__(self, state, goal, obstacles, t) -> Plan:
+        return self.plan(state, goal, obstacles, t).plan
 
-    def plan(self, state, goal, obstacles: Sequence[Obstacle], t: float) -> Reference:
+    def plan(self, state, goal, obstacles: Sequence[Obstacle], t: float) -> PlannerResult:
         state = np.asarray(state, dtype=float).reshape(4)
         pose = np.array([state[0], state[1], state[3]])
         goal = np.asarray(goal, dtype=float).reshape(3)
@@ -258,7 +258,7 @@ class NeuralDubinsPlanner:
 
     # --- references -----------------------------------------------------------------------
 
-    def _to(self, pose, target, t, source, stop=False, fallback='') -> Reference:
+    def _to(self, pose, target, t, source, stop=False, fallback='') -> PlannerResult:
         """The plan to `target`; at its heading where that needs no loop, else at the heading
         of the straight line to it (the goal counts as reached by position alone)."""
         path, reachable = self._loop_free_path(pose, target)
@@ -266,11 +266,11 @@ class NeuralDubinsPlanner:
             path, reachable = shortest_path(pose, target, self.radius), np.asarray(target, dtype=float)
         return self._along(path, reachable, t, source, stop, fallback)
 
-    def _along(self, path, target, t, source, stop=False, fallback='') -> Reference:
+    def _along(self, path, target, t, source, stop=False, fallback='') -> PlannerResult:
         poses, s = path.sample(self.params.path_step)
         times, speeds = time_parametrize(s, self.params.reference_speed,
                                          self.params.goal_decel if stop else 0.0, t0=t)
-        return Reference(times, poses, speeds, np.asarray(target, dtype=float), source, fallback)
+        return PlannerResult(Plan(times, poses, speeds), np.asarray(target, dtype=float), source, fallback)
 
-    def _hold(self, pose, t) -> Reference:
-        return Reference(np.array([t]), pose[None].copy(), np.zeros(1), pose.copy(), 'hold')
+    def _hold(self, pose, t) -> PlannerResult:
+        return PlannerResult(Plan.hold(pose, t), pose.copy(), 'hold')

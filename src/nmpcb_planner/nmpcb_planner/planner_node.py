@@ -13,10 +13,18 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, Reference
-from nmpcb_sim.msgconv import plan_to_path, seconds_to_stamp, yaw_to_quaternion
-from nmpcb_sim.rosutil import (LATEST_QOS, RELIABLE_QOS, Diagnostics, PlanningInputs, declare_dataclass,
-                               declare_vehicle, report_unknown_parameters)
+from nmpcb_common.inputs import PlanningInputs
+from nmpcb_common.msgconv import plan_to_path, seconds_to_stamp, yaw_to_quaternion
+from nmpcb_common.node import (
+    LATEST_QOS,
+    RELIABLE_QOS,
+    Diagnostics,
+    declare_dataclass,
+    declare_vehicle,
+    report_unknown_parameters,
+)
+from nmpcb_common.plan import Plan
+from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, PlannerResult
 
 
 class PlannerNode(Node):
@@ -65,7 +73,7 @@ class PlannerNode(Node):
         now = self.inputs.now()
         started = time.perf_counter()
         try:
-            reference = self.core.plan(state, goal, self.inputs.polygons, now)
+            result = self.core.plan(state, goal, self.inputs.polygons, now)
         except GoalRefused as refused:
             if self._refused_goal is None or not np.array_equal(self._refused_goal, goal):
                 self.get_logger().error(f'goal refused: {refused}')
@@ -73,18 +81,18 @@ class PlannerNode(Node):
                 self._refused_goal = goal.copy()
             self.diagnostics.status(DiagnosticStatus.WARN, f'goal refused: {refused}')
             pose = state[[0, 1, 3]]
-            reference = Reference(np.array([now]), pose[None], np.zeros(1), pose, 'refused')
+            result = PlannerResult(Plan.hold(pose, now), pose, 'refused')
         self.diagnostics.set('plan_ms', (time.perf_counter() - started) * 1e3)
-        self.diagnostics.set('source', reference.source)
+        self.diagnostics.set('source', result.source)
         self.diagnostics.count('plans')
-        if reference.fallback:
-            self.diagnostics.count(f'fallback_{reference.fallback}')
-        if reference.source == 'hold' and not np.array_equal(self._reached_goal, goal):
+        if result.fallback:
+            self.diagnostics.count(f'fallback_{result.fallback}')
+        if result.source == 'hold' and not np.array_equal(self._reached_goal, goal):
             self.get_logger().info('goal reached: holding')
             self._reached_goal = goal.copy()
-        if reference.source != 'refused':
-            self.diagnostics.status(DiagnosticStatus.OK, reference.source)
-        self._publish(reference, now)
+        if result.source != 'refused':
+            self.diagnostics.status(DiagnosticStatus.OK, result.source)
+        self._publish(result, now)
 
     def _pose(self, x: float, y: float, theta: float, stamp) -> PoseStamped:
         msg = PoseStamped()
@@ -94,7 +102,7 @@ class PlannerNode(Node):
         msg.pose.orientation = yaw_to_quaternion(float(theta))
         return msg
 
-    def _publish(self, reference: Reference, now: float) -> None:
-        path = plan_to_path(reference.times, reference.poses, self.frame_id, seconds_to_stamp(now))
+    def _publish(self, result: PlannerResult, now: float) -> None:
+        path = plan_to_path(result.plan, self.frame_id, seconds_to_stamp(now))
         self.plan_pub.publish(path)
-        self.target_pub.publish(self._pose(*reference.target, path.header.stamp))
+        self.target_pub.publish(self._pose(*result.target, path.header.stamp))

@@ -31,10 +31,12 @@ from typing import Dict, List, Optional, Sequence
 import casadi as ca
 import numpy as np
 
+from nmpcb_common.geometry import polygon_distance, wrap_angle
+from nmpcb_common.obstacles import ObstacleSet
+from nmpcb_common.plan import Plan
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import shortest_path, time_parametrize, turn_and_straight
-from nmpcb_planner.expert import ExpertParams, grid_path, smooth_path
-from nmpcb_sim.geometry import Circle, ConvexPolygon, polygon_distance, wrap_angle
-from nmpcb_sim.vehicle import VehicleParams
+from nmpcb_planner.search import SearchParams, grid_path, smooth_path
 
 NS, NU = 4, 2              # state [x, y, v, theta] of the rear-axle centre; input [a, delta]
 ROBOT_FACETS = 4           # the car's rectangle in its own frame: G z <= g
@@ -116,12 +118,10 @@ def parameter_docs() -> Dict[str, str]:
 
 
 @dataclass
-class RdaPlan:
-    """A time-parametrised reference for a controller, and how it was obtained."""
+class RdaResult:
+    """A plan for a controller, and how it was obtained."""
 
-    times: np.ndarray          # (M,) seconds
-    poses: np.ndarray          # (M, 3) [x, y, theta]
-    speeds: np.ndarray         # (M,) m/s
+    plan: Plan
     states: np.ndarray         # (N+1, 4) the optimised horizon [x, y, v, theta]
     status: str                # converged | max_iterations | failed
     iterations: int
@@ -202,7 +202,7 @@ def _best_separating_direction(corners, vertices):
 
 
 class RdaPlanner:
-    """`plan(state, goal, obstacles, now, ids=None) -> RdaPlan`. state [x, y, v, theta] of the
+    """`plan(state, goal, obstacles, now, ids=None) -> RdaResult`. state [x, y, v, theta] of the
     rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon / Circle, now in seconds, ids
     stable keys of the obstacles (their duals carry over between calls; default: identities)."""
 
@@ -219,12 +219,13 @@ class RdaPlanner:
                                  [-vehicle.rear_overhang, -vehicle.width / 2], [front, -vehicle.width / 2]])
         self.inclusion_radius = p.inclusion_radius or (
             vehicle.max_speed * p.horizon * p.dt + vehicle.footprint_radius + p.max_sd)
+        self._obstacles = ObstacleSet(p.circle_sides)
         self._build_primal()
         self.force_failure = False   # tests: make the next solves fail as a solver error would
         self.reset()
 
     def reset(self) -> None:
-        self._last_good: Optional[RdaPlan] = None
+        self._last_good: Optional[RdaResult] = None
         self._last_time = -math.inf
         self._nominal_inputs: Optional[np.ndarray] = None
         self._nominal_states: Optional[np.ndarray] = None
@@ -323,19 +324,16 @@ class RdaPlanner:
 
     # --- obstacles ----------------------------------------------------------------------
 
-    def _polygon(self, obstacle) -> ConvexPolygon:
-        return obstacle.as_polygon(self.params.circle_sides) if isinstance(obstacle, Circle) else obstacle
-
     def _in_range(self, state, obstacles, ids) -> List[tuple]:
         """(distance, key, polygon) of the nearest obstacles within the inclusion radius of the
         car's true rectangle, nearest first, at most max_obstacles."""
         footprint = self.vehicle.footprint(state[0], state[1], state[3])
         reach = self.inclusion_radius
+        packed = self._obstacles.update(obstacles, ids)
         found = []
-        for key, obstacle in zip(ids, obstacles):
+        for key, obstacle, poly in zip(ids, obstacles, packed.polygons):
             if np.hypot(*(obstacle.centroid - state[:2])) - obstacle.bounding_radius > reach + self.vehicle.footprint_radius:
                 continue
-            poly = self._polygon(obstacle)
             distance = polygon_distance(footprint, poly)
             if distance <= reach:
                 found.append((distance, key, poly))
@@ -357,7 +355,7 @@ class RdaPlanner:
         pose = np.array([state[0], state[1], state[3]])
         ends = np.array([pose[:2], goal[:2]])
         bounds = np.concatenate([ends.min(axis=0) - p.global_margin, ends.max(axis=0) + p.global_margin])
-        search = ExpertParams(resolution=p.global_resolution)
+        search = SearchParams(resolution=p.global_resolution)
         turn_radius = p.radius_factor * self.vehicle.min_turning_radius
         self._global_path = None
         # Beside an obstacle, or turned towards one, the strict search may find no way out.
@@ -394,9 +392,9 @@ class RdaPlanner:
                 return np.vstack([path[:i], points])
         return path
 
-    def _reference_path(self, pose, goal, t0):
-        """Times, poses and speeds from `pose` on to the goal: along the global path from its
-        point nearest the pose (headings its tangents), else along the Dubins curve."""
+    def _reference_path(self, pose, goal, t0) -> Plan:
+        """The plan from `pose` on to the goal: along the global path from its point nearest the
+        pose (headings its tangents), else along the Dubins curve."""
         p = self.params
         if self._global_path is None:
             path = shortest_path(pose, goal, p.radius_factor * self.vehicle.min_turning_radius)
@@ -409,24 +407,18 @@ class RdaPlanner:
             poses = np.column_stack([rest, heading])
             s = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
         times, speeds = time_parametrize(s, p.cruise_speed, p.goal_decel, t0=t0)
-        return times, poses, speeds
+        return Plan(times, poses, speeds)
 
     def _reference(self, state, goal, now) -> np.ndarray:
         """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the
         goal; headings unwrapped near the car's own, so the cost sees the short way round."""
-        times, poses, speeds = self._reference_path([state[0], state[1], state[3]], goal, now)
-        t = now + self.params.dt * np.arange(self.N + 1)
-        heading = np.unwrap(poses[:, 2])
-        if len(times) == 1:
-            return np.tile([poses[0, 0], poses[0, 1], 0.0, heading[0]], (self.N + 1, 1))
-        ref = np.column_stack([np.interp(t, times, poses[:, 0]), np.interp(t, times, poses[:, 1]),
-                               np.interp(t, times, speeds), np.interp(t, times, heading)])
+        ref = self._reference_path([state[0], state[1], state[3]], goal, now).sample(now, self.N, self.params.dt)
         ref[:, 3] = state[3] + np.unwrap(wrap_angle(ref[:, 3] - state[3]))
         return ref
 
     # --- the plan -----------------------------------------------------------------------
 
-    def plan(self, state, goal, obstacles: Sequence, now: float, ids: Optional[Sequence] = None) -> RdaPlan:
+    def plan(self, state, goal, obstacles: Sequence, now: float, ids: Optional[Sequence] = None) -> RdaResult:
         start = time.perf_counter()
         state = np.asarray(state, dtype=float).reshape(NS)
         goal = np.asarray(goal, dtype=float).reshape(3)
@@ -440,7 +432,7 @@ class RdaPlanner:
         except RuntimeError as err:    # CasADi raises on evaluation errors; never let it escape
             return self._failed(state, now, 'solver_error: ' + (str(err).splitlines() or [''])[-1][:80], start)
 
-    def _solve(self, state, goal, obstacles, ids, now, start) -> RdaPlan:
+    def _solve(self, state, goal, obstacles, ids, now, start) -> RdaResult:
         p, N, M = self.params, self.N, self.M
         state = state.copy()
         self._update_global_path(state, goal, obstacles, now)
@@ -488,8 +480,7 @@ class RdaPlanner:
 
         self._nominal_states, self._nominal_inputs, self._last_time = X, U, now
         self._multipliers = {key: {'time': now, 'y': y[m], 'zeta': zeta[m]} for m, key in enumerate(keys)}
-        times, poses, speeds = self._timed(X, goal, now)
-        plan = RdaPlan(times=times, poses=poses, speeds=speeds, states=X,
+        plan = RdaResult(plan=self._timed(X, goal, now), states=X,
                        status=CONVERGED if converged else MAX_ITERATIONS, iterations=iterations,
                        solve_time=time.perf_counter() - start, residual=residual, min_clearance=clearance,
                        obstacles=len(polygons), fallback=False,
@@ -607,39 +598,38 @@ class RdaPlanner:
         return min(polygon_distance(self.vehicle.footprint(x, yy, th), poly)
                    for x, yy, _, th in X[1:] for poly in polygons)
 
-    def _timed(self, X, goal, now):
+    def _timed(self, X, goal, now) -> Plan:
         """The horizon as poses at now + k dt, then (plan_tail) the Dubins path on to the goal."""
         times = now + self.params.dt * np.arange(self.N + 1)
         poses = np.column_stack([X[:, 0], X[:, 1], wrap_angle(X[:, 3])])
         speeds = X[:, 2].copy()
         if self.params.plan_tail:
-            t_times, t_poses, t_speeds = self._reference_path(poses[-1], goal, times[-1])
-            if len(t_times) > 1:
-                times = np.concatenate([times, t_times[1:]])
-                poses = np.vstack([poses, t_poses[1:]])
-                speeds = np.concatenate([speeds, t_speeds[1:]])
-        return times, poses, speeds
+            tail = self._reference_path(poses[-1], goal, times[-1])
+            if len(tail.times) > 1:
+                times = np.concatenate([times, tail.times[1:]])
+                poses = np.vstack([poses, tail.poses[1:]])
+                speeds = np.concatenate([speeds, tail.speeds[1:]])
+        return Plan(times, poses, speeds)
 
-    def _failed(self, state, now, reason, start) -> RdaPlan:
+    def _failed(self, state, now, reason, start) -> RdaResult:
         """The last good plan (its times are absolute, so a controller reads it shifted to now);
         with none, a plan that holds the current pose: stop."""
         elapsed = time.perf_counter() - start
         last = self._last_good
         if last is not None:
-            return RdaPlan(times=last.times, poses=last.poses, speeds=last.speeds, states=last.states,
+            return RdaResult(plan=last.plan, states=last.states,
                            status=FAILED, iterations=0, solve_time=elapsed, residual=math.inf,
                            min_clearance=last.min_clearance, obstacles=last.obstacles, fallback=True,
                            reason=reason, reference=last.reference)
-        pose = np.array([[state[0], state[1], state[3]]]) if np.all(np.isfinite(state)) else np.zeros((1, 3))
+        pose = state[[0, 1, 3]] if np.all(np.isfinite(state)) else np.zeros(3)
         still = np.tile(np.nan_to_num(state), (self.N + 1, 1))
-        return RdaPlan(times=np.array([now if math.isfinite(now) else 0.0]), poses=pose, speeds=np.zeros(1),
-                       states=still, status=FAILED, iterations=0, solve_time=elapsed, residual=math.inf,
+        return RdaResult(plan=Plan.hold(pose, now if math.isfinite(now) else 0.0), states=still, status=FAILED, iterations=0, solve_time=elapsed, residual=math.inf,
                        min_clearance=math.nan, obstacles=0, fallback=True, reason=reason)
 
 
 class ClosedLoopRda:
-    """The planner interface of nmpcb_bringup.closed_loop: `(state, goal, obstacles, t)` -> a
-    timed reference (times, poses, speeds). Counts the solve statuses for the benchmarks."""
+    """The planner interface of nmpcb_evaluation.closed_loop: `(state, goal, obstacles, t)` -> a
+    Plan. Counts the solve statuses for the benchmarks."""
 
     def __init__(self, vehicle: VehicleParams, params: RdaParams = RdaParams()):
         self.planner = RdaPlanner(params, vehicle)
@@ -651,11 +641,11 @@ class ClosedLoopRda:
         self.statuses = {}
         self.solve_ms = []
 
-    def __call__(self, state, goal, obstacles, t) -> RdaPlan:
-        plan = self.planner.plan(state, goal, obstacles, t)
-        self.statuses[plan.status] = self.statuses.get(plan.status, 0) + 1
-        self.solve_ms.append(plan.solve_time * 1e3)
-        return plan
+    def __call__(self, state, goal, obstacles, t) -> Plan:
+        result = self.planner.plan(state, goal, obstacles, t)
+        self.statuses[result.status] = self.statuses.get(result.status, 0) + 1
+        self.solve_ms.append(result.solve_time * 1e3)
+        return result.plan
 
 
 def closed_loop_planner(vehicle: VehicleParams, params: RdaParams = RdaParams()) -> ClosedLoopRda:

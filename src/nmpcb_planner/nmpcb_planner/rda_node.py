@@ -12,10 +12,17 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Path
 from rclpy.node import Node
 
-from nmpcb_planner.rda import CONVERGED, RdaParams, RdaPlan, RdaPlanner
-from nmpcb_sim.msgconv import plan_to_path
-from nmpcb_sim.rosutil import (LATEST_QOS, Diagnostics, PlanningInputs, declare_dataclass, declare_vehicle,
-                               report_unknown_parameters, spin_node)
+from nmpcb_common.inputs import PlanningInputs
+from nmpcb_common.msgconv import plan_to_path
+from nmpcb_common.node import (
+    LATEST_QOS,
+    Diagnostics,
+    declare_dataclass,
+    declare_vehicle,
+    report_unknown_parameters,
+    spin_node,
+)
+from nmpcb_planner.rda import CONVERGED, RdaParams, RdaPlanner, RdaResult
 
 
 @dataclass(frozen=True)
@@ -65,11 +72,10 @@ class RdaNode(Node):
             inputs.jumped = False
             self.planner.reset()      # the last good plan and the duals belong to where the car was
         plan = self.planner.plan(inputs.state, inputs.goal, inputs.polygons, inputs.now(), inputs.ids)
-        self.plan_pub.publish(plan_to_path(plan.times, plan.poses, self.p.odom_frame,
-                                           self.get_clock().now().to_msg()))
+        self.plan_pub.publish(plan_to_path(plan.plan, self.p.odom_frame, self.get_clock().now().to_msg()))
         self._report(plan)
 
-    def _report(self, plan: RdaPlan) -> None:
+    def _report(self, plan: RdaResult) -> None:
         d = self.diag
         d.count('plans')
         d.count(f'status_{plan.status}')

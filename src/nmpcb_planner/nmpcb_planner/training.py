@@ -16,10 +16,11 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from nmpcb_planner.dataset import load_split, progress
+from nmpcb_common.progress import progress
+from nmpcb_common.vehicle import VehicleParams
+from nmpcb_planner.dataset import load_split
 from nmpcb_planner.encoding import EncodingParams, training_example
 from nmpcb_planner.model import ModelParams, NeuralDubinsModel, load_checkpoint, save_checkpoint
-from nmpcb_sim.vehicle import VehicleParams
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,8 @@ from typing import Sequence
 
 import numpy as np
 
-from nmpcb_sim.geometry import Circle, Obstacle
+from nmpcb_common.geometry import Circle, Obstacle
+from nmpcb_common.scan import LaserScanData
 
 
 @dataclass(frozen=True)
@@ -131,3 +132,10 @@ class Lidar:
         if p.dropout_prob > 0:
             ranges[self._rng.random(len(ranges)) < p.dropout_prob] = np.nan
         return ranges.astype(np.float32)
+
+    def scan_data(self, base_pose: np.ndarray, obstacles: Sequence[Obstacle], stamp: float) -> LaserScanData:
+        """The scan at `stamp` (seconds) for the car's base_link pose [x, y, theta]."""
+        p = self.params
+        return LaserScanData(stamp=stamp, frame_id=p.frame_id, angle_min=p.angle_min,
+                             angle_increment=p.angle_increment, range_min=p.range_min, range_max=p.range_max,
+                             ranges=self.scan(base_pose, obstacles))

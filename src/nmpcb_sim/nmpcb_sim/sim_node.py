@@ -1,7 +1,6 @@
 """`ackermann_sim`: stands in for the car's drivers (odom, scan, imu, cmd_vel watchdog)."""
 from __future__ import annotations
 
-import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,13 +13,23 @@ from sensor_msgs.msg import Imu, LaserScan
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
+from nmpcb_common.msgconv import polygons_to_markers, scan_to_msg, seconds_to_stamp, yaw_to_quaternion
+from nmpcb_common.node import (
+    LATCHED_QOS,
+    LATEST_QOS,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    Diagnostics,
+    declare_dataclass,
+    declare_vehicle,
+    report_unknown_parameters,
+    spin_node,
+)
+from nmpcb_common.scenario import ScenarioError
+from nmpcb_common.vehicle import CommandRejected
+from nmpcb_sim.generators import load_scenario
 from nmpcb_sim.lidar import Lidar, LidarParams
-from nmpcb_sim.msgconv import polygons_to_markers, seconds_to_stamp, yaw_to_quaternion
-from nmpcb_sim.rosutil import (LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, SENSOR_QOS, Diagnostics,
-                               declare_dataclass, declare_vehicle, report_unknown_parameters,
-                               spin_node)
-from nmpcb_sim.scenario import ScenarioError, load_scenario
-from nmpcb_sim.world import CommandRejected, Outcome, SimParams, Simulator
+from nmpcb_sim.world import Outcome, SimParams, Simulator
 
 try:  # tf2_msgs is part of a full ROS install, not of the PyPI wheels
     from geometry_msgs.msg import TransformStamped
@@ -154,19 +163,8 @@ class AckermannSim(Node):
             self._publish_odom_tf(msg)
 
     def _on_scan(self) -> None:
-        lp = self.lidar.params
-        ranges = self.lidar.scan(self.sim.state[[0, 1, 3]], self.sim.scenario.obstacles)
-        msg = LaserScan()
-        msg.header.stamp = self._stamp()
-        msg.header.frame_id = lp.frame_id
-        msg.angle_min = lp.angle_min
-        msg.angle_increment = lp.angle_increment
-        msg.angle_max = lp.angle_min + lp.angle_increment * (lp.beams - 1)
-        msg.scan_time = 1.0 / lp.rate
-        msg.time_increment = 0.0
-        msg.range_min, msg.range_max = lp.range_min, lp.range_max
-        msg.ranges = array.array('f', ranges.tobytes())
-        self.scan_pub.publish(msg)
+        scan = self.lidar.scan_data(self.sim.state[[0, 1, 3]], self.sim.scenario.obstacles, self.epoch + self.sim.time)
+        self.scan_pub.publish(scan_to_msg(scan, 1.0 / self.lidar.params.rate))
 
     def _on_imu(self) -> None:
         v, theta = self.sim.state[2], self.sim.state[3]

@@ -12,9 +12,9 @@ from enum import Enum
 
 import numpy as np
 
-from nmpcb_sim.geometry import clearance, wrap_angle
-from nmpcb_sim.scenario import Scenario
-from nmpcb_sim.vehicle import VehicleParams, bicycle_step
+from nmpcb_common.geometry import clearance, wrap_angle
+from nmpcb_common.scenario import Scenario
+from nmpcb_common.vehicle import CommandRejected, VehicleParams, bicycle_step
 
 
 class Outcome(str, Enum):
@@ -35,10 +35,6 @@ class SimParams:
     def __post_init__(self):
         if self.physics_rate <= 0 or self.command_timeout <= 0 or self.max_steer_rate <= 0:
             raise ValueError('physics_rate, command_timeout and max_steer_rate must be positive')
-
-
-class CommandRejected(ValueError):
-    pass
 
 
 class Simulator:

@@ -1,0 +1,6 @@
+"""What every nmpcb package shares.
+
+Pure cores (no rclpy): `geometry`, `vehicle`, `plan`, `scan`, `params`, `config`, `paths`.
+The ROS side: `msgconv` (messages <-> core types), `node` (parameters, QoS, diagnostics, the
+body of every main()), `inputs` (what planner and controller nodes subscribe to).
+"""

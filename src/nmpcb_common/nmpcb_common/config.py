@@ -1,0 +1,46 @@
+"""The parameter files under config/ (one YAML per car and world, every node's section in it):
+finding one by name, and reading a parameter dataclass from a node's section."""
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+
+import yaml
+
+from nmpcb_common.paths import share_directory
+
+CONFIG_PACKAGE = 'nmpcb_bringup'
+
+
+def config_path(name_or_path: str) -> Path:
+    """A config by name (`sim_paper`, `robot_small`) from nmpcb_bringup's config/, or a path to
+    a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in ('.yaml', '.yml'):
+        if not path.is_file():
+            raise FileNotFoundError(f'config file {path} does not exist')
+        return path
+    folder = share_directory(CONFIG_PACKAGE) / 'config'
+    candidate = folder / f'{name_or_path}.yaml'
+    if not candidate.is_file():
+        known = ', '.join(sorted(p.stem for p in folder.glob('*.yaml')))
+        raise FileNotFoundError(f'no config named {name_or_path!r} in {folder} (there: {known})')
+    return candidate.resolve()
+
+
+def node_section(config_file: Path, node: str) -> dict:
+    """The `ros__parameters` of one node's section (or '/**') of a parameter file."""
+    data = yaml.safe_load(Path(config_file).read_text()) or {}
+    return (data.get(node) or {}).get('ros__parameters') or {}
+
+
+def config_params(config_file: Path, cls, node: str = '/**', prefix: str = ''):
+    """`cls` (a parameter dataclass) from one node's section of a parameter file: the keys
+    `prefix + field`, defaults for the rest; so that in-process runs use the config's values."""
+    section = node_section(config_file, node)
+    values = {}
+    for f in fields(cls):
+        if prefix + f.name in section:
+            value = section[prefix + f.name]
+            values[f.name] = float(value) if isinstance(f.default, float) else value
+    return cls(**values)

@@ -1,0 +1,101 @@
+"""What the planner and controller nodes work from: odometry, obstacles and the goal, kept up to
+date by their subscriptions, with every unusable message counted."""
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from visualization_msgs.msg import MarkerArray
+
+from nmpcb_common.msgconv import markers_to_polygons, odometry_state, quaternion_to_yaw
+from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics
+
+
+class PlanningInputs:
+    """What the planner and controller nodes work from, kept up to date by their subscriptions:
+    the latest finite odometry state [x, y, v, theta] of base_link in odom with its receive
+    time, the latest obstacle set (polygons and their stable ids), and the goal [x, y, theta].
+    A message that cannot be used changes nothing and is counted on `diagnostics`
+    (`odom_rejected`, `obstacles_rejected`, `goal_rejected`; a goal's reason is logged too)."""
+
+    def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str, max_speed: float = math.inf,
+                 jump_tolerance: float = math.inf):
+        self._node, self._diag, self.frame_id = node, diagnostics, frame_id
+        # A move between two odometry messages beyond what the car can drive (+ tolerance) is
+        # a jump (an odometry reset, a sim that loads a new scenario): counted, and `jumped`
+        # set for the node to start afresh.
+        self._max_speed, self._jump_tolerance = max_speed, jump_tolerance
+        self.jumped = False
+        self._after_obstacles: Optional[Callable[[], None]] = None
+        self.state: Optional[np.ndarray] = None
+        self.state_time = -math.inf
+        self.polygons: list = []
+        self.ids: list = []
+        self.goal: Optional[np.ndarray] = None
+
+    def now(self) -> float:
+        return self._node.get_clock().now().nanoseconds * 1e-9
+
+    def subscribe(self, goal: bool, on_obstacles: Optional[Callable[[], None]] = None) -> None:
+        """odom and obstacles; goal_pose too when `goal` (transient-local, to get a latched goal
+        such as the sim's, and volatile, since a transient-local reader does not match a volatile
+        writer such as RViz's goal tool). `on_obstacles` runs after each new obstacle set."""
+        self._after_obstacles = on_obstacles
+        self._node.create_subscription(Odometry, 'odom', self.on_odom, RELIABLE_QOS)
+        self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS)
+        if goal:
+            self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, LATCHED_QOS)
+            self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, RELIABLE_QOS)
+
+    def on_odom(self, msg) -> None:
+        state = odometry_state(msg)
+        if not np.all(np.isfinite(state)):
+            self._diag.count('odom_rejected')
+            return
+        now = self.now()
+        if self.state is not None and math.isfinite(self._jump_tolerance):
+            moved = float(np.hypot(*(state[:2] - self.state[:2])))
+            if moved > self._max_speed * max(now - self.state_time, 0.0) + self._jump_tolerance:
+                self._diag.count('odom_jumps')
+                self.jumped = True
+        self.state, self.state_time = state, now
+
+    def odom_age(self) -> float:
+        return self.now() - self.state_time
+
+    def on_obstacles(self, msg) -> None:
+        polygons, rejected = markers_to_polygons(msg)
+        if rejected:
+            self._diag.count('obstacles_rejected', rejected)
+        self.ids = [i for i, _ in polygons]
+        self.polygons = [poly for _, poly in polygons]
+        if self._after_obstacles is not None:
+            self._after_obstacles()
+
+    def on_goal(self, msg) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
+            self._reject_goal(f'goal_pose in frame {msg.header.frame_id!r}, expected {self.frame_id!r}')
+            return
+        p = msg.pose.position
+        self.set_goal(np.array([p.x, p.y, quaternion_to_yaw(msg.pose.orientation)]), 'goal_pose')
+
+    def set_goal(self, goal: np.ndarray, source: str) -> bool:
+        """True when `goal` is new and taken; a repeated goal (a driver may repeat it) is not new."""
+        goal = np.asarray(goal, dtype=float).reshape(-1)
+        if goal.size != 3 or not np.all(np.isfinite(goal)):
+            self._reject_goal(f'{source}: a goal is [x, y, theta], finite; got {goal.tolist()}')
+            return False
+        if self.goal is not None and np.array_equal(goal, self.goal):
+            return False
+        self.goal = goal
+        self._diag.set('goal', np.round(goal, 3).tolist())
+        self._node.get_logger().info(f'goal from {source}: ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})')
+        return True
+
+    def _reject_goal(self, why: str) -> None:
+        self._diag.count('goal_rejected')
+        self._node.get_logger().error(f'{why}; ignored')

@@ -1,0 +1,154 @@
+"""What every nmpcb node shares: parameters declared from dataclasses, the QoS of the topic
+contract, diagnostics with counters, and the body of a clean `main()`.
+
+Node modules import this; the pure cores never do."""
+from __future__ import annotations
+
+import dataclasses
+import gc
+import signal
+import threading
+from typing import Any, Callable, Dict, Type, TypeVar
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+
+from nmpcb_common.vehicle import VehicleParams
+
+T = TypeVar('T')
+_STOP_POLL_S = 0.1
+
+SENSOR_QOS = qos_profile_sensor_data
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _ros_value(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def declare_dataclass(node: Node, cls: Type[T], prefix: str = '',
+                      descriptions: Dict[str, str] | None = None) -> T:
+    """Declare one ROS parameter per dataclass field (`prefix.field`, default = the field's
+    default) and return the dataclass filled with the values the node was given."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        name = f'{prefix}.{f.name}' if prefix else f.name
+        if dataclasses.is_dataclass(default):
+            values[f.name] = declare_dataclass(node, type(default), name, descriptions)
+            continue
+        desc = (descriptions or {}).get(name, f.metadata.get('doc', ''))
+        value = node.declare_parameter(name, _ros_value(default),
+                                       ParameterDescriptor(description=desc)).value
+        if isinstance(default, float) and isinstance(value, int):
+            value = float(value)
+        if isinstance(default, tuple):
+            value = tuple(value)
+        values[f.name] = value
+    return cls(**values)
+
+
+def declare_vehicle(node: Node) -> VehicleParams:
+    return declare_dataclass(node, VehicleParams, 'vehicle')
+
+
+SHARED_PREFIXES = ('vehicle.',)
+
+
+def report_unknown_parameters(node: Node) -> list:
+    """Warn about parameters the node was given but never declared (typos in the YAML).
+    The graph-wide `/**` block (vehicle.*) reaches every node; a node that models no car
+    ignores it, a node that does reports typos in it too."""
+    declared = set(node._parameters)
+    given = set(getattr(node, '_parameter_overrides', {}))
+
+    def shared_and_unused(name: str) -> bool:
+        return any(name.startswith(prefix) and not any(d.startswith(prefix) for d in declared)
+                   for prefix in SHARED_PREFIXES)
+    unknown = sorted(p for p in given - declared if p != 'use_sim_time' and not shared_and_unused(p))
+    for name in unknown:
+        node.get_logger().warning(f'unknown parameter {name!r} given to {node.get_name()}; ignored')
+    return unknown
+
+
+class Diagnostics:
+    """A node's counters and gauges, published as one DiagnosticStatus on `diagnostics`."""
+
+    def __init__(self, node: Node, period: float = 1.0):
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, 'diagnostics', RELIABLE_QOS)
+        self.counters: Dict[str, int] = {}
+        self.values: Dict[str, Any] = {}
+        self.level = DiagnosticStatus.OK
+        self.message = 'ok'
+        node.create_timer(period, self.publish)
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counters[key] = self.counters.get(key, 0) + n
+
+    def set(self, key: str, value: Any) -> None:
+        self.values[key] = value
+
+    def status(self, level: int, message: str) -> None:
+        self.level, self.message = level, message
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        status = DiagnosticStatus(level=self.level,
+                                  name=self._node.get_fully_qualified_name(), message=self.message,
+                                  hardware_id=self._node.get_name())
+        items = {**self.values, **self.counters}
+        status.values = [KeyValue(key=k, value=_format(v)) for k, v in items.items()]
+        msg.status = [status]
+        self._pub.publish(msg)
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def spin_node(factory: Callable[[], Node], args=None) -> None:
+    """The body of every node's main(): init, spin, clean shutdown on Ctrl-C or SIGTERM.
+
+    SIGINT and SIGTERM only set a flag that the spin loop checks between callbacks, and the
+    node is destroyed before the context shuts down: rclpy's own handlers shut the context
+    down under a running callback, which then fails in take/publish like a crash."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    try:
+        node = factory()
+        # What the node built at start-up (network, solver, messages' classes) lives as long as
+        # the process: frozen, the collector stops walking it. A full collection otherwise takes
+        # ~95 ms in the planner (180,000 objects with torch), a stall in the control chain.
+        gc.collect()
+        gc.freeze()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=_STOP_POLL_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

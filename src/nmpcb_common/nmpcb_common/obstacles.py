@@ -1,0 +1,90 @@
+"""Obstacle sets as planners and controllers use them: every obstacle as a convex polygon
+(circles circumscribed), packed so that distances and contact tests of many points and
+rectangles take a handful of numpy calls, rebuilt only when the set changes.
+
+Pure numpy; no ROS.
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from nmpcb_common.geometry import Circle, ConvexPolygon
+
+
+class PackedPolygons:
+    """Convex polygons packed edge by edge (and padded to one vertex count, the last vertex and
+    facet repeated), so that the signed distances of many points to all of them, and the contact
+    tests of many rectangles, take a handful of numpy calls (these run every control step)."""
+
+    def __init__(self, polygons: Sequence[ConvexPolygon]):
+        self.polygons = list(polygons)
+        counts = [len(p.vertices) for p in self.polygons]
+        self._starts = np.cumsum([0] + counts[:-1]).astype(int)
+        if self.polygons:
+            most = max(counts)
+            pad = [np.minimum(np.arange(most), n - 1) for n in counts]
+            self._pv = np.stack([p.vertices[i] for p, i in zip(self.polygons, pad)])    # (P, F, 2)
+            self._pA = np.stack([p.A[i] for p, i in zip(self.polygons, pad)])
+            self._pb = np.stack([p.b[i] for p, i in zip(self.polygons, pad)])          # (P, F)
+            self._a = np.vstack([p.vertices for p in self.polygons])
+            self._ab = np.vstack([np.roll(p.vertices, -1, axis=0) - p.vertices for p in self.polygons])
+            self._A = np.vstack([p.A for p in self.polygons])
+            self._b = np.concatenate([p.b for p in self.polygons])
+            self._ab2 = np.einsum('nk,nk->n', self._ab, self._ab)
+
+    def __len__(self) -> int:
+        return len(self.polygons)
+
+    def touches(self, corners: np.ndarray, subset: np.ndarray, margin: float) -> np.ndarray:
+        """(len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon:
+        separating-axis test on the polygon's normals and the rectangle's two axes. A gap along an
+        axis is at most the true distance, so `False` proves the margin is kept."""
+        A, b, V = self._pA[subset], self._pb[subset], self._pv[subset]
+        P, F, T = len(A), A.shape[1], len(corners)
+        # Plain matrix products (einsum is slow at these sizes).
+        facet = (corners.reshape(-1, 2) @ A.reshape(-1, 2).T).reshape(T, 4, P, F) - b
+        apart = (facet.min(axis=1) > margin).any(axis=2).T                        # (P, T)
+        edges = corners[:, [1, 2]] - corners[:, [0, 1]]                              # (T, 2, 2)
+        axes = edges / np.linalg.norm(edges, axis=2, keepdims=True)
+        lo = np.einsum('tak,tak->ta', corners[:, [0, 1]], axes)
+        hi = np.einsum('tak,tak->ta', corners[:, [1, 2]], axes)
+        proj = (V.reshape(-1, 2) @ axes.reshape(-1, 2).T).reshape(P, F, T, 2)
+        apart |= ((proj.min(axis=1) > hi + margin) | (proj.max(axis=1) < lo - margin)).any(axis=2)
+        return ~apart
+
+    def signed_distance(self, points: np.ndarray, subset: Optional[np.ndarray] = None) -> np.ndarray:
+        """(len(polygons) or len(subset), M) exact signed distances of points (M, 2)."""
+        pts = np.atleast_2d(points)
+        if not self.polygons:
+            return np.zeros((0, len(pts)))
+        ap = pts[None, :, :] - self._a[:, None, :]                              # (E, M, 2)
+        t = np.clip(np.einsum('emk,ek->em', ap, self._ab) / self._ab2[:, None], 0.0, 1.0)
+        gap = ap - t[..., None] * self._ab[:, None, :]
+        d_edge = np.minimum.reduceat(np.sqrt(np.einsum('emk,emk->em', gap, gap)), self._starts, axis=0)
+        outside = np.maximum.reduceat(pts @ self._A.T - self._b[None, :], self._starts, axis=1).T > 0
+        d = np.where(outside, d_edge, -d_edge)
+        return d if subset is None else d[subset]
+
+
+class ObstacleSet:
+    """An obstacle set (ConvexPolygon / Circle with stable keys) as packed polygons, circles
+    circumscribed by `circle_sides`-gons; built again only when the set changes (other keys,
+    or other objects under the same keys, as each new perception message brings)."""
+
+    def __init__(self, circle_sides: int):
+        self.circle_sides = circle_sides
+        self.packed = PackedPolygons([])
+        self._key: tuple = ()
+        self._source: list = []
+
+    def update(self, obstacles: Sequence, ids: Sequence) -> 'PackedPolygons':
+        key = tuple(ids)
+        if self._key != key or len(self._source) != len(obstacles) or any(
+                a is not b for a, b in zip(self._source, obstacles)):
+            self.packed = PackedPolygons([o.as_polygon(self.circle_sides) if isinstance(o, Circle) else o
+                                          for o in obstacles])
+            self._key, self._source = key, list(obstacles)
+        return self.packed
+

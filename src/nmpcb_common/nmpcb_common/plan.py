@@ -1,0 +1,64 @@
+"""The plan: a time-parametrised reference path, what every planner gives and the controller tracks.
+
+Pure numpy. On the wire it is a nav_msgs/Path whose poses are stamped with their reference times
+(nmpcb_common.msgconv); a Path carries no speeds, so a plan read from one has the speeds of its
+consecutive poses and stamps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Plan:
+    times: np.ndarray     # (M,) seconds, increasing
+    poses: np.ndarray     # (M, 3) [x, y, theta] of the rear-axle centre
+    speeds: np.ndarray    # (M,) m/s, negative in reverse
+
+    @classmethod
+    def hold(cls, pose, t: float) -> 'Plan':
+        """Stand still at `pose` [x, y, theta] from time t on."""
+        return cls(np.array([t], dtype=float), np.array(pose, dtype=float).reshape(1, 3), np.zeros(1))
+
+    @classmethod
+    def of_states(cls, states: np.ndarray, t0: float, dt: float) -> 'Plan':
+        """The plan of states (M, 4) [x, y, v, theta] at t0 + k dt."""
+        states = np.asarray(states, dtype=float)
+        return cls(t0 + dt * np.arange(len(states)), states[:, [0, 1, 3]], states[:, 2].copy())
+
+    @classmethod
+    def of_timed_poses(cls, times, poses) -> Optional['Plan']:
+        """The plan of poses stamped with times (as a nav_msgs/Path brings it): speeds from
+        consecutive poses and stamps, signed by the heading (reverse negative), zero at the end.
+        None when it cannot be tracked: empty, non-finite, or times not increasing."""
+        times = np.asarray(times, dtype=float).reshape(-1)
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        if not len(times) or len(times) != len(poses):
+            return None
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(poses))) or np.any(np.diff(times) <= 0):
+            return None
+        step = np.diff(poses[:, :2], axis=0)
+        heading = np.column_stack([np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])])
+        speeds = np.append(np.einsum('ij,ij->i', step, heading) / np.diff(times), 0.0)
+        return cls(times, poses, speeds)
+
+    @property
+    def end(self) -> np.ndarray:
+        """The pose [x, y, theta] the plan ends at."""
+        return self.poses[-1]
+
+    def sample(self, now: float, steps: int, dt: float) -> np.ndarray:
+        """The reference (steps+1, 4) [x, y, v, theta] at now + k dt: linear interpolation
+        (headings unwrapped); past the end, the last pose at zero speed."""
+        t = now + dt * np.arange(steps + 1)
+        if len(self.times) == 1:
+            return np.tile([self.poses[0, 0], self.poses[0, 1], 0.0, self.poses[0, 2]], (steps + 1, 1))
+        heading = np.unwrap(self.poses[:, 2])
+        ref = np.column_stack([np.interp(t, self.times, self.poses[:, 0]),
+                               np.interp(t, self.times, self.poses[:, 1]),
+                               np.interp(t, self.times, self.speeds), np.interp(t, self.times, heading)])
+        ref[t >= self.times[-1], 2] = 0.0
+        return ref

@@ -1,0 +1,78 @@
+"""The car: its dimensions and limits, the kinematic bicycle model of the paper's eq. (25).
+
+State x = [x, y, v, theta] of the rear-axle centre (base_link), input u = [a, delta].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nmpcb_common.geometry import ConvexPolygon
+
+
+class CommandRejected(ValueError):
+    """A command (speed, yaw rate) that a driver must not execute: non-finite or beyond the car."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    wheelbase: float = 3.0
+    length: float = 4.6
+    width: float = 1.6
+    rear_overhang: float = 0.8
+    min_speed: float = -1.0
+    max_speed: float = 4.0
+    max_steer: float = 0.6
+    max_accel: float = 2.0
+
+    def __post_init__(self):
+        for name in ('wheelbase', 'length', 'width', 'max_steer', 'max_accel'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'vehicle.{name} must be positive, got {getattr(self, name)}')
+        if not self.min_speed <= 0 < self.max_speed:
+            raise ValueError('vehicle speed limits must satisfy min_speed <= 0 < max_speed')
+        if not 0 <= self.rear_overhang < self.length:
+            raise ValueError('vehicle.rear_overhang must lie within the car length')
+
+    @property
+    def min_turning_radius(self) -> float:
+        return self.wheelbase / np.tan(self.max_steer)
+
+    @property
+    def braking_distance(self) -> float:
+        return self.max_speed ** 2 / (2 * self.max_accel)
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius around the rear-axle centre that covers the whole footprint."""
+        front = self.length - self.rear_overhang
+        return float(np.hypot(max(front, self.rear_overhang), self.width / 2))
+
+    def footprint(self, x: float, y: float, theta: float) -> ConvexPolygon:
+        """The car's true rectangle for a rear-axle pose."""
+        centre_offset = self.length / 2 - self.rear_overhang
+        return ConvexPolygon.rectangle(x + centre_offset * np.cos(theta),
+                                       y + centre_offset * np.sin(theta),
+                                       self.length, self.width, theta)
+
+    def steering_for(self, speed: float, yaw_rate: float, previous: float = 0.0) -> float:
+        """Steering angle delta = atan(omega L / v), clipped; held when the car barely moves."""
+        if abs(speed) < 1e-3:
+            return float(np.clip(previous, -self.max_steer, self.max_steer))
+        return float(np.clip(np.arctan(yaw_rate * self.wheelbase / speed),
+                             -self.max_steer, self.max_steer))
+
+    def yaw_rate_for(self, speed: float, steer: float) -> float:
+        return float(speed * np.tan(steer) / self.wheelbase)
+
+
+def bicycle_step(state: np.ndarray, accel: float, steer: float, dt: float,
+                 wheelbase: float) -> np.ndarray:
+    """One explicit-Euler step of eq. (25)."""
+    x, y, v, theta = (float(s) for s in state)
+    return np.array([x + v * math.cos(theta) * dt,
+                     y + v * math.sin(theta) * dt,
+                     v + accel * dt,
+                     theta + v * math.tan(steer) / wheelbase * dt])

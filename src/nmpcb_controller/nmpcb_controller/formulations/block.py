@@ -1,0 +1,84 @@
+"""The interface every obstacle-avoidance block of the OCP implements, and the disc cover of
+the car that the point-robot blocks share.
+
+The OCP builder (nmpcb_controller.ocp) owns the states, inputs, dynamics, costs and the relaxation
+omega (one per slot and step, with the cost p_omega (omega - 1)^2 of eq. 26c); a block adds, for
+each step k = 1..N_CBF and each of the K obstacle slots (S halfspaces A y <= b each), its own
+decision variables and constraints, and says how it measures the distances h at the current
+state that the DCBF decays from."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, List, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from nmpcb_common.geometry import ConvexPolygon
+from nmpcb_common.vehicle import VehicleParams
+
+# (constraint name, expression, index shape, lower bound, upper bound)
+Constraint = Tuple[str, ca.SX, object, float, float]
+# var(name, stage, shape, lower, upper) -> a new decision variable of the OCP
+NewVariable = Callable[..., ca.SX]
+
+
+@dataclass(frozen=True)
+class Cover:
+    """Points along the car's axis (offsets from the rear axle) and the disc radius around each
+    that together cover the true rectangle; the OCP keeps each disc the margin off obstacles."""
+
+    offsets: np.ndarray
+    radius: float
+
+    @classmethod
+    def of(cls, vehicle: VehicleParams, discs: int) -> 'Cover':
+        piece = vehicle.length / discs
+        offsets = -vehicle.rear_overhang + piece * (np.arange(discs) + 0.5)
+        return cls(offsets, float(np.hypot(piece / 2, vehicle.width / 2)))
+
+    def centres(self, states: np.ndarray) -> np.ndarray:
+        """Disc centres (..., D, 2) for states (..., >=4) of [x, y, v, theta]."""
+        states = np.asarray(states, dtype=float)
+        heading = np.stack([np.cos(states[..., 3]), np.sin(states[..., 3])], axis=-1)
+        return states[..., None, :2] + self.offsets[:, None] * heading[..., None, :]
+
+
+def point_on_axis(X, offset: float):
+    """The point `offset` metres along the car's axis from the rear axle of stage state X."""
+    return ca.vertcat(X[0] + offset * ca.cos(X[3]), X[1] + offset * ca.sin(X[3]))
+
+
+def facing_facets(points: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The facet (index) each point (T, 2) lies farthest outside of: weight 1 on it alone is a
+    feasible dual of the point's distance to the polygon."""
+    return np.argmax(points @ A.T - b, axis=1)
+
+
+class ObstacleBlock:
+    """One formulation's obstacle constraints. `columns` distances per obstacle (one per disc,
+    or one for the whole rectangle), each kept `margins[j]` off the obstacle."""
+
+    columns: int
+    margins: np.ndarray
+
+    def __init__(self, params, vehicle: VehicleParams, cover: Cover):
+        self.params, self.vehicle, self.cover = params, vehicle, cover
+
+    def stage(self, k: int, slots: int, facets: int, Xk, Xprev, A, b, h, omega,
+              var: NewVariable) -> Tuple[int, List[Constraint]]:
+        """The block's variables (how many new entries, made with `var`) and constraints at step k,
+        for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S), h (K columns) are the
+        OCP's parameters, omega (K) the relaxation of each slot, Xk and Xprev the stage states."""
+        raise NotImplementedError
+
+    def distances(self, state: np.ndarray, polygons: Sequence[ConvexPolygon], disc: np.ndarray) -> np.ndarray:
+        """h (len(polygons), columns): the exact distances at `state` the DCBF decays from; `disc`
+        (len(polygons), discs) are the cover discs' centre distances, already measured."""
+        return disc.reshape(-1, self.columns)
+
+    def initial_duals(self, w: np.ndarray, index: dict, stages: dict, slot: int, states: np.ndarray,
+                      A: np.ndarray, b: np.ndarray) -> None:
+        """Set feasible starting values of the block's variables of a new slot in w, given the
+        layout (`index[name]` (stages, K, ...) into w, `stages[name]` their steps), the expected
+        states (N+1, 4) and the slot's halfspaces A (S, 2), b (S)."""

@@ -1,0 +1,43 @@
+"""MDD-I (the paper's eqs. 13, 22-24): points along the car's axis, each with a disc that covers
+its share of the true rectangle, against convex polygons through the dual of the point-to-polygon
+distance:
+
+    (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j),  ||A^T lam|| <= 1,  lam >= 0,
+
+the rolled-out eq. (24) with the plain distance on both sides, m_j = disc radius + clearance
+margin. One dual vector per obstacle and step, shared by the discs."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from nmpcb_controller.formulations.block import ObstacleBlock, facing_facets, point_on_axis
+
+
+class Block(ObstacleBlock):
+    def __init__(self, params, vehicle, cover):
+        super().__init__(params, vehicle, cover)
+        self.columns = params.footprint_discs
+        self.margins = np.full(self.columns, cover.radius + params.clearance_margin)
+
+    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, omega, var):
+        K, S, D = slots, facets, self.columns
+        # A single separating hyperplane with every disc on the far side: any feasible lam bounds
+        # each distance from below, so sharing is safe, and it halves the variables.
+        lam = var('lam', k, (K, S), 0.0, self.params.dual_bound)
+        decay = self.params.gamma ** k
+        cbf, norm = [], []
+        for i in range(K):
+            Ai, bi, li = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S], lam[i * S:(i + 1) * S]
+            for j in range(D):
+                c = point_on_axis(Xk, self.cover.offsets[j])
+                m = self.margins[j]
+                cbf.append(ca.dot(ca.mtimes(Ai, c) - bi, li) - m - omega[i] * decay * (h[i * D + j] - m))
+            norm.append(ca.sumsqr(ca.mtimes(Ai.T, li)))
+        return K * S, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf),
+                       ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]
+
+    def initial_duals(self, w, index, stages, slot, states, A, b):
+        steps = stages['lam']
+        centres = self.cover.centres(states[steps]).mean(axis=1)         # (steps, 2)
+        w[index['lam'][:, slot]] = np.eye(len(b))[facing_facets(centres, A, b)]

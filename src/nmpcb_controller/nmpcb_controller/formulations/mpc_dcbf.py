@@ -1,0 +1,35 @@
+"""MPC-DCBF (the paper's eq. 7), the slow baseline: the primal DCBF
+
+    h(x_k) - m >= omega gamma (h(x_{k-1}) - m)
+
+with h a smooth (log-sum-exp) maximum of the facet distances of each disc centre, m = disc radius
++ clearance margin. It couples consecutive stages, so it runs with IPOPT."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from nmpcb_controller.formulations.block import ObstacleBlock, point_on_axis
+
+
+class Block(ObstacleBlock):
+    def __init__(self, params, vehicle, cover):
+        super().__init__(params, vehicle, cover)
+        self.columns = params.footprint_discs
+        self.margins = np.full(self.columns, cover.radius + params.clearance_margin)
+
+    def _smooth_distance(self, Ai, bi, c):
+        kappa = self.params.dcbf_sharpness
+        return ca.log(ca.sum1(ca.exp(kappa * (ca.mtimes(Ai, c) - bi)))) / kappa
+
+    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, omega, var):
+        K, S, D = slots, facets, self.columns
+        cbf = []
+        for i in range(K):
+            Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S]
+            for j in range(D):
+                m = self.margins[j]
+                hk = self._smooth_distance(Ai, bi, point_on_axis(Xk, self.cover.offsets[j]))
+                hp = self._smooth_distance(Ai, bi, point_on_axis(Xprev, self.cover.offsets[j]))
+                cbf.append(hk - m - omega[i] * self.params.gamma * (hp - m))
+        return 0, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf)]

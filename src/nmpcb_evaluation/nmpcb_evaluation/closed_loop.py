@@ -1,0 +1,157 @@
+"""Closed loop without ROS: the simulator core and the controller core in lock-step, in process.
+
+Each control step: the planner (any callable `planner(state, goal, obstacles, t) -> Plan`)
+gives a time-parametrised reference (every `replan_every` steps), the controller gets the sim's
+true state and the scenario's true obstacles (as in the paper's simulation) or, with a
+`SimulatedPerception`, the polygons the perception core makes of a simulated scan, and its
+(speed, yaw rate) goes through `Simulator.command`, exactly what cmd_vel would carry.
+
+A loaded computer, made deterministic: `command_delay` seconds pass between the state's
+measurement and the command taking effect (the car drives on under the previous command
+meanwhile, as with a node's odometry age and compute time), and on the steps `deadline_trips`
+names the solve misses its deadline (its result is not used), whatever the wall clock says."""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Collection, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from nmpcb_common.plan import Plan
+from nmpcb_common.scenario import Scenario
+from nmpcb_common.vehicle import CommandRejected, VehicleParams
+from nmpcb_controller.controller import MpcController
+from nmpcb_perception.params import PerceptionParams
+from nmpcb_perception.pipeline import ScanToPolygons
+from nmpcb_planner.dubins import shortest_path, time_parametrize
+from nmpcb_sim.lidar import Lidar, LidarParams
+from nmpcb_sim.world import Outcome, SimParams, Simulator
+
+Planner = Callable[[np.ndarray, np.ndarray, list, float], Plan]
+
+
+@dataclass
+class DubinsPlanner:
+    """The obstacle-unaware baseline: the shortest Dubins path from the current pose to the goal,
+    at a cruise speed, slowing to a stop at the goal."""
+
+    vehicle: VehicleParams
+    speed: float = 3.0            # cruise speed [m/s]
+    radius_factor: float = 1.2    # turning radius as a multiple of the car's minimum
+    step: float = 0.25            # arc-length sampling [m]
+    decel: float = 1.0            # deceleration towards the goal [m/s^2]
+
+    def __call__(self, state, goal, obstacles, t) -> Plan:
+        path = shortest_path([state[0], state[1], state[3]], goal,
+                             self.radius_factor * self.vehicle.min_turning_radius)
+        poses, s = path.sample(self.step)
+        times, speeds = time_parametrize(s, self.speed, self.decel, t0=t)
+        return Plan(times, poses, speeds)
+
+
+class SimulatedPerception:
+    """The obstacles as the car perceives them: each control step, a scan of the simulated LiDAR
+    at the car's true pose goes through the perception core (what the node graph does at the
+    scan rate). Call with the Simulator; returns (polygons, their stable ids)."""
+
+    def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0):
+        self.lidar = Lidar(lidar, np.random.default_rng(seed))
+        self.core = ScanToPolygons(perception)
+
+    def __call__(self, sim: Simulator) -> Tuple[list, list]:
+        x, y, _, theta = sim.state
+        self.core.add_odometry(sim.time, x, y, theta)
+        result = self.core.process(self.lidar.scan_data(np.array([x, y, theta]), sim.scenario.obstacles, sim.time))
+        return [o.polygon for o in result.obstacles], [o.id for o in result.obstacles]
+
+
+@dataclass
+class RunRecord:
+    scenario: str
+    outcome: str
+    time: float                                   # simulated seconds to the end
+    planner_ms: List[float] = field(default_factory=list)      # per planning call
+    controller_ms: List[float] = field(default_factory=list)   # per step: all of controller.step
+    solve_ms: List[float] = field(default_factory=list)        # per step: the solver call alone
+    iterations: List[int] = field(default_factory=list)
+    obstacles: List[int] = field(default_factory=list)         # obstacles in the OCP per step
+    fallbacks: Dict[str, int] = field(default_factory=dict)    # by reason
+    failures: int = 0                                          # steps whose solve was not used
+    unconverged: int = 0                                       # used solves that were feasible, not converged
+    rejected_commands: int = 0
+    min_clearance: float = float('inf')                        # true footprint, metres
+    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == Outcome.GOAL_REACHED.value
+
+
+def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcController,
+                    planner: Planner, replan_every: int = 1, sim_params: SimParams = SimParams(),
+                    command_delay: float = 0.0, deadline_trips: Collection[int] = (),
+                    perception: Optional[SimulatedPerception] = None,
+                    commands_stop_at: Optional[int] = None) -> RunRecord:
+    """One run to its end. Planner and controller get the scenario's true obstacles, or with
+    `perception` what it perceives each step. From step `commands_stop_at` on no command is
+    sent (a crashed controller): the sim's watchdog brakes the car, and the run ends when it
+    stands still (outcome `running`) or at an end state."""
+    if not 0.0 <= command_delay < controller.params.dt:
+        raise ValueError('command_delay must lie in [0, dt)')
+    sim = Simulator(scenario, vehicle, sim_params)
+    controller.reset()
+    # A planner with episode state starts afresh: scenarios may share a goal (every line
+    # scenario ends at the same point), which alone would not start a new episode.
+    if hasattr(planner, 'reset'):
+        planner.reset()
+    dt = controller.params.dt
+    steps = controller.params.horizon
+    record = RunRecord(scenario=scenario.name, outcome=sim.outcome.value, time=0.0)
+    trajectory = [sim.state.copy()]
+    plan = None
+    step = 0
+    fallbacks_before = Counter(controller.fallbacks)
+    unconverged_before = controller.accepted_unconverged
+    while sim.outcome is Outcome.RUNNING:
+        if commands_stop_at is not None and step >= commands_stop_at:
+            sim.step(dt)
+            trajectory.append(sim.state.copy())
+            if abs(sim.state[2]) < 1e-6:
+                break
+            continue
+        now = sim.time
+        obstacles, ids = perception(sim) if perception else (scenario.obstacles, None)
+        if plan is None or step % replan_every == 0:
+            start = time.perf_counter()
+            plan = planner(sim.state.copy(), scenario.goal, obstacles, now)
+            record.planner_ms.append((time.perf_counter() - start) * 1e3)
+        applies = now + command_delay
+        ref = plan.sample(applies, steps, dt)
+        start = time.perf_counter()
+        out = controller.step(sim.state.copy(), ref, obstacles, applies, ids=ids, state_time=now,
+                              deadline=0.0 if step in deadline_trips else None)
+        record.controller_ms.append((time.perf_counter() - start) * 1e3)
+        record.solve_ms.append(out.solve_time * 1e3)
+        record.iterations.append(out.iterations)
+        record.obstacles.append(out.obstacles)
+        record.failures += int(out.fallback)
+        if command_delay > 0:
+            sim.step(command_delay)
+        if sim.outcome is not Outcome.RUNNING:
+            break
+        try:
+            sim.command(out.speed, out.yaw_rate)
+        except CommandRejected:
+            record.rejected_commands += 1
+        sim.step(dt - command_delay)
+        trajectory.append(sim.state.copy())
+        step += 1
+    record.outcome = sim.outcome.value
+    record.time = sim.time
+    record.min_clearance = float(sim.min_clearance)
+    record.fallbacks = dict(Counter(controller.fallbacks) - fallbacks_before)
+    record.unconverged = controller.accepted_unconverged - unconverged_before
+    record.trajectory = np.array(trajectory)
+    return record

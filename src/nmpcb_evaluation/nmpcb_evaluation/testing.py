@@ -1,0 +1,142 @@
+"""Integration-test harness: real node processes, and a probe node in the test process that
+publishes, waits for topics and asserts on what arrives.
+
+    with Graph() as graph:
+        graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': 'default'})
+        odom = graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x > 0.5)
+
+Each Graph gets its own ROS_DOMAIN_ID and loopback-only discovery.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Optional
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+
+from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, ros_environment
+from nmpcb_common.config import config_path
+from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+
+_SENSOR_TOPICS = {'scan', 'imu/data', 'obstacles/polygons'}
+_LATCHED_TOPICS = {'goal_pose', 'sim/status', 'sim/ground_truth', 'tf_static'}
+_domains = itertools.count()
+# mpc_controller for integration tests: a solver needing no compiler, and a deadline for a
+# loaded test machine (timing is the benchmarks' job).
+TEST_CONTROLLER_PARAMS = {'solver': 'ipopt', 'deadline': 0.08}
+
+
+def _test_domain() -> int:
+    """Domains 10-49, spread by pid so parallel pytest processes don't meet."""
+    return 10 + (os.getpid() * 7 + next(_domains)) % 40
+
+
+def default_qos(topic: str) -> QoSProfile:
+    """The QoS the topic contract gives each topic; latched topics deliver their last message
+    to a late subscriber."""
+    if topic in _SENSOR_TOPICS:
+        return SENSOR_QOS
+    return LATCHED_QOS if topic in _LATCHED_TOPICS else RELIABLE_QOS
+
+
+class Graph:
+    def __init__(self, config: Optional[str] = 'sim_paper', domain_id: Optional[int] = None,
+                 log_dir: Optional[Path] = None):
+        self.domain_id = _test_domain() if domain_id is None else domain_id
+        self.params_file = config_path(config) if config else None
+        self.env = ros_environment(domain_id=self.domain_id)
+        self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.group = ProcessGroup(self.env, output=sys.stderr, log_dir=log_dir)
+        self._subscriptions: Dict[tuple, object] = {}
+        self._inbox: Dict[tuple, List] = {}
+        self._cond = threading.Condition()
+
+    def __enter__(self) -> 'Graph':
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.node = rclpy.create_node('test_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self._spin, daemon=True)
+        self._spinner.start()
+        return self
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.context.ok():
+                    raise
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._spinner.join(timeout=2.0)
+
+    def start(self, name: str, module: str, params: Optional[dict] = None,
+              remaps: Optional[dict] = None, params_file: Optional[Path] = None):
+        spec = NodeSpec(name, module, params_file or self.params_file, dict(params or {}), dict(remaps or {}))
+        return self.group.start(spec)
+
+    def stop(self) -> Dict[str, int]:
+        return self.group.stop()
+
+    def kill(self, name: str, sig: int) -> None:
+        self.group.signal(name, sig)
+
+    def publisher(self, topic: str, msg_type, qos: Optional[QoSProfile] = None):
+        return self.node.create_publisher(msg_type, topic, qos or default_qos(topic))
+
+    def subscribe(self, topic: str, msg_type, qos: Optional[QoSProfile] = None) -> List:
+        """Start collecting messages on a topic; returns the live list of (receive_time, msg)."""
+        key = (topic, msg_type)
+        if key not in self._subscriptions:
+            self._inbox[key] = []
+
+            def collect(msg, inbox=self._inbox[key]):
+                with self._cond:
+                    inbox.append((time.monotonic(), msg))
+                    self._cond.notify_all()
+            self._subscriptions[key] = self.node.create_subscription(
+                msg_type, topic, collect, qos or default_qos(topic))
+        return self._inbox[key]
+
+    def wait_for(self, topic: str, msg_type, predicate: Callable = lambda m: True,
+                 timeout: float = 10.0, qos: Optional[QoSProfile] = None,
+                 since: Optional[float] = None):
+        """The first message matching predicate received after `since` (a time.monotonic()
+        value; default: now, so earlier messages never match by accident).
+        Fails with AssertionError on timeout or if a node process died."""
+        since = time.monotonic() if since is None else since
+        inbox = self.subscribe(topic, msg_type, qos)
+        deadline = time.monotonic() + timeout
+        checked = 0
+        with self._cond:
+            while True:
+                for received, msg in inbox[checked:]:
+                    if received >= since and predicate(msg):
+                        return msg
+                checked = len(inbox)
+                dead = self.group.dead()
+                if dead:
+                    raise AssertionError(f'node process(es) died while waiting for {topic}: {dead}')
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AssertionError(f'no matching message on {topic!r} within {timeout} s '
+                                         f'({len(inbox)} received)')
+                self._cond.wait(min(remaining, 0.2))
+
+    def messages(self, topic: str, msg_type) -> List:
+        with self._cond:
+            return [m for _, m in self._inbox.get((topic, msg_type), [])]

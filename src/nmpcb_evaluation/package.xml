@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>nmpcb_evaluation</name>
+  <version>0.1.0</version>
+  <description>The in-process closed loop, the benchmarks, expert data generation and the integration-test harness of nmpcb</description>
+  <maintainer email="nmpcb@example.com">nmpcb developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>nmpcb_common</exec_depend>
+  <exec_depend>nmpcb_sim</exec_depend>
+  <exec_depend>nmpcb_perception</exec_depend>
+  <exec_depend>nmpcb_planner</exec_depend>
+  <exec_depend>nmpcb_controller</exec_depend>
+  <exec_depend>nmpcb_bag</exec_depend>
+  <exec_depend>nmpcb_bringup</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,128 @@
+"""A* over an occupancy-cost grid around obstacles, and smoothing of the path it finds.
+
+Pure numpy. Cells whose centre lies nearer than `inflation` to an obstacle are blocked, and
+cells nearer than `preferred_clearance` cost more, so that the path keeps to the middle of gaps.
+The expert that makes the planner's training data and RDA's global reference both search this way.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from nmpcb_common.geometry import Obstacle
+
+_NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    resolution: float = 0.75           # A* cell size [m]
+    inflation: float = 1.5             # blocked within this distance of an obstacle [m]
+    preferred_clearance: float = 4.0   # cells nearer than this cost more [m]
+    clearance_weight: float = 4.0      # extra cost per cell at the inflation boundary
+    start_circle_fraction: float = 0.9 # blocked part of the start's turning circles
+    smoothing_window: float = 3.0      # moving-average window along the path [m]
+
+
+def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Signed distance (len(ys), len(xs)) from each grid point to the nearest obstacle."""
+    px, py = np.meshgrid(xs, ys)
+    points = np.column_stack([px.ravel(), py.ravel()])
+    field = np.full(len(points), np.inf)
+    for obstacle in obstacles:
+        field = np.minimum(field, obstacle.signed_distance(points))
+    return field.reshape(px.shape)
+
+
+def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence[Obstacle],
+              bounds: Sequence[float], params: SearchParams, turn_radius: float = 0.0) -> Optional[np.ndarray]:
+    """A* from the start pose [x, y, theta] to the goal position over bounds [x_min, y_min,
+    x_max, y_max] on the clearance-weighted grid; world points (K, 2) or None. The two circles
+    of `turn_radius` tangent to the start heading are blocked too: the car cannot reach their
+    insides going forward, so the path leaves the start the way it can."""
+    x0, y0, x1, y1 = bounds
+    res = params.resolution
+    xs = np.arange(x0 + res / 2, x1, res)
+    ys = np.arange(y0 + res / 2, y1, res)
+    field = clearance_field(obstacles, xs, ys)
+    closeness = np.clip((params.preferred_clearance - field) /
+                        (params.preferred_clearance - params.inflation), 0.0, 1.0)
+    cost = 1.0 + params.clearance_weight * closeness ** 2
+    blocked = field < params.inflation
+    if turn_radius > 0:
+        sx, sy, sth = start
+        px, py = np.meshgrid(xs, ys)
+        for side in (-1.0, 1.0):
+            cx, cy = sx - side * turn_radius * math.sin(sth), sy + side * turn_radius * math.cos(sth)
+            blocked |= np.hypot(px - cx, py - cy) < params.start_circle_fraction * turn_radius
+    rows, cols = len(ys), len(xs)
+
+    def cell(point):
+        return (min(max(int((point[1] - y0) / res), 0), rows - 1),
+                min(max(int((point[0] - x0) / res), 0), cols - 1))
+
+    start_cell, goal_cell = cell(start), cell(goal)
+    # The endpoints lie clear of obstacles by the generator's contract; unblock them in case
+    # the inflation reaches them.
+    blocked[start_cell] = blocked[goal_cell] = False
+    cost_list = cost.tolist()
+    blocked_list = blocked.tolist()
+    best = {start_cell: 0.0}
+    parent = {start_cell: None}
+    gr, gc = goal_cell
+    frontier = [(math.hypot(start_cell[0] - gr, start_cell[1] - gc), start_cell)]
+    closed = set()
+    while frontier:
+        _, current = heapq.heappop(frontier)
+        if current == goal_cell:
+            break
+        if current in closed:
+            continue
+        closed.add(current)
+        r, c = current
+        here = cost_list[r][c]
+        base = best[current]
+        for dr, dc in _NEIGHBOURS:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < rows and 0 <= nc < cols) or blocked_list[nr][nc]:
+                continue
+            step = (1.4142135623730951 if dr and dc else 1.0) * 0.5 * (here + cost_list[nr][nc])
+            candidate = base + step
+            if candidate < best.get((nr, nc), math.inf):
+                best[(nr, nc)] = candidate
+                parent[(nr, nc)] = current
+                heapq.heappush(frontier, (candidate + math.hypot(nr - gr, nc - gc), (nr, nc)))
+    if goal_cell not in parent:
+        return None
+    cells = []
+    node = goal_cell
+    while node is not None:
+        cells.append(node)
+        node = parent[node]
+    cells.reverse()
+    points = np.array([[xs[c], ys[r]] for r, c in cells])
+    points[0], points[-1] = start[:2], goal[:2]
+    return points
+
+
+def smooth_path(points: np.ndarray, window: float, step: float) -> np.ndarray:
+    """Moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
+    dense = _resample(points, step)
+    half = max(int(round(window / step / 2)), 1)
+    padded = np.vstack([np.repeat(dense[:1], half, axis=0), dense, np.repeat(dense[-1:], half, axis=0)])
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    smoothed = np.column_stack([np.convolve(padded[:, k], kernel, mode='valid') for k in range(2)])
+    return _resample(smoothed, step)
+
+
+def _resample(points: np.ndarray, step: float) -> np.ndarray:
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    keep = np.concatenate([[True], seg > 1e-9])
+    s, points = s[keep], points[keep]
+    samples = np.append(np.arange(0.0, s[-1], step), s[-1])
+    return np.column_stack([np.interp(samples, s, points[:, 0]), np.interp(samples, s, points[:, 1])])

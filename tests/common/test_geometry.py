@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from nmpcb_common.geometry import (
+    Circle,
+    ConvexPolygon,
+    clearance,
+    convex_hull,
+    polygon_distance,
+    polygons_intersect,
+    wrap_angle,
+)
+
+SQUARE = ConvexPolygon([[0, 0], [2, 0], [2, 2], [0, 2]])
+
+
+def test_halfspaces_describe_the_polygon():
+    assert np.allclose(np.linalg.norm(SQUARE.A, axis=1), 1.0)
+    inside = np.array([[1.0, 1.0], [0.1, 1.9]])
+    outside = np.array([[3.0, 1.0], [-0.1, 1.0]])
+    assert np.all(inside @ SQUARE.A.T <= SQUARE.b)
+    assert np.all(np.any(outside @ SQUARE.A.T > SQUARE.b, axis=1))
+
+
+def test_clockwise_vertices_are_reordered_and_concave_ones_refused():
+    cw = ConvexPolygon([[0, 0], [0, 2], [2, 2], [2, 0]])
+    assert np.all(cw.A @ [1, 1] < cw.b)
+    assert cw.signed_distance([[3, 1]])[0] == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        ConvexPolygon([[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]])
+    with pytest.raises(ValueError):
+        ConvexPolygon([[0, 0], [1, np.nan], [0, 1]])
+
+
+def test_signed_distance_matches_hand_computed_values():
+    d = SQUARE.signed_distance([[3, 1], [3, 3], [1, 1], [1, 1.5], [-1, -1]])
+    assert np.allclose(d, [1.0, np.sqrt(2), -1.0, -0.5, np.sqrt(2)])
+
+
+def test_closest_points():
+    assert np.allclose(SQUARE.closest_points([[3, 1], [3, 3], [1, 1]]), [[2, 1], [2, 2], [1, 1]])
+
+
+def test_circle_distance_and_circumscribed_polygon_covers_it():
+    c = Circle([0, 0], 1.0)
+    assert np.allclose(c.signed_distance([[2, 0], [0, 0]]), [1.0, -1.0])
+    poly = c.as_polygon(8)
+    angles = np.linspace(0, 2 * np.pi, 100)
+    rim = np.column_stack([np.cos(angles), np.sin(angles)])
+    assert np.all(poly.signed_distance(rim) <= 1e-9)
+
+
+def test_polygon_distances_and_intersection():
+    other = ConvexPolygon([[3, 0], [4, 0], [4, 1], [3, 1]])
+    assert polygon_distance(SQUARE, other) == pytest.approx(1.0)
+    assert not polygons_intersect(SQUARE, other)
+    overlapping = ConvexPolygon([[1, 1], [3, 1], [3, 3], [1, 3]])
+    assert polygons_intersect(SQUARE, overlapping)
+    assert polygon_distance(SQUARE, overlapping) == 0.0
+    assert polygon_distance(SQUARE, Circle([4, 1], 1.0)) == pytest.approx(1.0)
+    assert clearance(SQUARE, []) == float('inf')
+    assert clearance(SQUARE, [other, Circle([1, 5], 1.0)]) == pytest.approx(1.0)
+
+
+def test_hull_and_wrap():
+    pts = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5], [0.5, 0]])
+    assert len(convex_hull(pts)) == 4
+    assert np.isclose(wrap_angle(3 * np.pi), -np.pi)
