@@ -13,37 +13,37 @@
 
 ackermann_sim:
   ros__parameters:
-    scenario: default_small
-    seed: 0
-    odom_rate: 50.0
-    imu_rate: 50.0
-    publish_clock: false
-    clock_rate: 100.0
-    publish_ground_truth_obstacles: false
-    ground_truth_rate: 10.0
-    publish_goal: true
-    circle_sides: 16
-    cmd_vel_stamped: true
-    odom_frame: odom
-    base_frame: base_link
-    imu_frame: imu_link
-    status_rate: 2.0
-    gravity: 9.80665
-    sim.physics_rate: 200.0
-    sim.command_timeout: 0.2
+    scenario: default_small       # embedded scenario name or a scenario YAML path
+    seed: 0                       # seed of the LiDAR noise and dropouts
+    odom_rate: 50.0               # Hz, odom, and the physics catching up with the wall clock
+    imu_rate: 50.0                # Hz, publishing of imu/data
+    publish_clock: false          # publish /clock from the simulator's time
+    clock_rate: 100.0             # Hz, /clock, when published
+    publish_ground_truth_obstacles: false   # publish the scenario's obstacles on `obstacles` (in place of perception)
+    ground_truth_rate: 10.0       # Hz, sim/ground_truth (always), and obstacles when asked
+    publish_goal: true            # publish the scenario's goal on goal_pose (latched, repeated at status_rate)
+    circle_sides: 16              # circles are published as circumscribed polygons of this many sides
+    cmd_vel_stamped: true         # cmd_vel is TwistStamped (false: plain Twist)
+    odom_frame: odom              # frame of odom, obstacles and the goal
+    base_frame: base_link         # child frame of odom: the rear-axle centre
+    imu_frame: imu_link           # frame_id of imu/data
+    status_rate: 2.0              # Hz, sim/status and diagnostics
+    gravity: 9.80665              # m/s^2, the IMU z acceleration
+    sim.physics_rate: 200.0       # Hz, integration of eq. (25), finer than control
+    sim.command_timeout: 0.2      # s, no fresh cmd_vel for this long: brake to a stop (the watchdog)
     sim.max_steer_rate: 4.0       # rad/s, hobby servos are fast
-    sim.speed_tolerance: 0.05
-    lidar.beams: 720
-    lidar.fov: 6.283185307179586
-    lidar.range_min: 0.06
-    lidar.range_max: 12.0
-    lidar.rate: 10.0
-    lidar.mount_x: 0.2
-    lidar.mount_y: 0.0
-    lidar.mount_yaw: 0.0
-    lidar.noise_std: 0.01
-    lidar.dropout_prob: 0.0
-    lidar.frame_id: laser
+    sim.speed_tolerance: 0.05     # m/s, commands beyond the speed limits by more than this are rejected
+    lidar.beams: 720              # beams per scan
+    lidar.fov: 6.283185307179586  # rad, field of view, centred on the laser x axis
+    lidar.range_min: 0.06         # m, nearest return; nearer is -Inf (REP-117)
+    lidar.range_max: 12.0         # m, farthest return; nothing within is +Inf (REP-117)
+    lidar.rate: 10.0              # Hz, scans per second
+    lidar.mount_x: 0.2            # m, laser position in base_link
+    lidar.mount_y: 0.0            # m, laser position in base_link
+    lidar.mount_yaw: 0.0          # rad, laser heading in base_link
+    lidar.noise_std: 0.01         # m, standard deviation of the Gaussian range noise
+    lidar.dropout_prob: 0.0       # probability of a dropped beam (NaN)
+    lidar.frame_id: laser         # frame_id of the scans
 
 # LaserScan -> convex obstacle polygons in odom.
 scan_to_polygons:
@@ -72,7 +72,7 @@ neural_dubins_planner:
   ros__parameters:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
-    goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 0.3       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: neural_dubins_small.pt  # model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's)
     planner.reference_speed: 0.8   # m/s, cruise speed of the reference
@@ -90,7 +90,7 @@ dubins_planner:
   ros__parameters:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
-    goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 0.3       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: ''         # unused by the obstacle-unaware baseline
     planner.reference_speed: 0.8   # m/s, cruise speed of the reference

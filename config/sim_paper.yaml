@@ -24,26 +24,26 @@ ackermann_sim:
     publish_goal: true            # publish the scenario's goal on goal_pose (latched, repeated at status_rate)
     circle_sides: 16              # circles are published as circumscribed polygons
     cmd_vel_stamped: true         # cmd_vel is TwistStamped (false: plain Twist)
-    odom_frame: odom
-    base_frame: base_link
-    imu_frame: imu_link
+    odom_frame: odom              # frame of odom, obstacles and the goal
+    base_frame: base_link         # child frame of odom: the rear-axle centre
+    imu_frame: imu_link           # frame_id of imu/data
     status_rate: 2.0              # Hz, sim/status and diagnostics
     gravity: 9.80665              # m/s^2, IMU z acceleration
     sim.physics_rate: 200.0       # Hz, integration of eq. (25), finer than control
     sim.command_timeout: 0.2      # s without a fresh cmd_vel -> brake to stop (watchdog)
     sim.max_steer_rate: 1.5       # rad/s, steering actuator rate
     sim.speed_tolerance: 0.05     # m/s, commands beyond the speed limits by more are rejected
-    lidar.beams: 360
+    lidar.beams: 360              # beams per scan
     lidar.fov: 6.283185307179586  # rad, 360 deg
     lidar.range_min: 0.1          # m
     lidar.range_max: 20.0         # m
     lidar.rate: 10.0              # Hz
     lidar.mount_x: 1.5            # m, base_link -> laser
-    lidar.mount_y: 0.0
+    lidar.mount_y: 0.0            # m, laser position in base_link
     lidar.mount_yaw: 0.0          # rad
     lidar.noise_std: 0.01         # m, Gaussian range noise
     lidar.dropout_prob: 0.0       # probability of a NaN (dropped) beam
-    lidar.frame_id: laser
+    lidar.frame_id: laser         # frame_id of the scans
 
 # LaserScan -> convex obstacle polygons in odom.
 scan_to_polygons:
@@ -72,7 +72,7 @@ neural_dubins_planner:
   ros__parameters:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
-    goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 1.0       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: ''         # model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's)
     planner.reference_speed: 3.0   # m/s, cruise speed of the reference
@@ -90,7 +90,7 @@ dubins_planner:
   ros__parameters:
     rate: 10.0                     # Hz, planning steps per second
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
-    goal: []                       # [x, y, theta] used until a goal_pose arrives; [] = none
+    goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 1.0       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
     planner.model_path: ''         # unused by the obstacle-unaware baseline
     planner.reference_speed: 3.0   # m/s, cruise speed of the reference

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from nmpcb_common.geometry import Circle, ConvexPolygon, clearance
+from nmpcb_common.obstacles import PackedPolygons
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import VehicleParams, bicycle_step
 from nmpcb_controller.controller import (
@@ -15,7 +16,6 @@ from nmpcb_controller.controller import (
     rollout,
     stopping_arc,
 )
-from nmpcb_common.obstacles import PackedPolygons
 from nmpcb_controller.formulations.block import Cover
 from nmpcb_controller.ocp import MpcParams
 from nmpcb_evaluation.closed_loop import DubinsPlanner, run_closed_loop

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Set
 
@@ -31,28 +31,28 @@ from nmpcb_bag.definitions import DefinitionNotFound, message_definition
 from nmpcb_bag.qos import INFINITE_NS, RecordedQos
 from nmpcb_bag.reader import UnknownMessageType, message_class
 from nmpcb_bag.writer import BagWriteError, BagWriter, TopicSpec, WriterOptions
-from nmpcb_common.node import Diagnostics, declare_dataclass, report_unknown_parameters, spin_node
-
-
-def _doc(text: str, default):
-    return field(default=default, metadata={'doc': text})
+from nmpcb_common.node import Diagnostics, declare_parameters, spin_node
+from nmpcb_common.params import param
 
 
 @dataclass
 class RecorderParams:
     # Lists are space/comma-separated strings: rclpy cannot declare an empty string array.
-    output: str = _doc('bag folder to create; empty = rosbag2_YYYY_MM_DD-HH_MM_SS here', '')
-    topics: str = _doc('topics to record, separated by spaces or commas; empty = all', '')
-    exclude: str = _doc('regular expression; matching topic names are not recorded', '')
-    include_hidden: bool = _doc('also record hidden topics (a name part starting with _)', False)
-    compression: str = _doc('chunk compression: none, zstd or lz4', 'none')
-    chunk_size: int = _doc('bytes of a chunk before it is written out', 1024 * 1024)
-    max_bag_size: int = _doc('split into a new .mcap after this many bytes; 0 = never', 0)
-    max_bag_duration: float = _doc('split after this many seconds of messages; 0 = never', 0.0)
-    flush_period: float = _doc('seconds between flushes (the most a crash can lose)', 0.5)
-    fsync: bool = _doc('fsync on every flush too (survives power loss; costs disk I/O)', False)
-    discovery_period: float = _doc('seconds between looks for new topics and publishers', 1.0)
-    subscription_depth: int = _doc('history depth of each recording subscription', 100)
+    output: str = param('', '', 'bag folder to create; empty = rosbag2_YYYY_MM_DD-HH_MM_SS here')
+    topics: str = param('', '', 'topics to record, separated by spaces or commas; empty = all')
+    exclude: str = param('', '', 'regular expression; matching topic names are not recorded')
+    include_hidden: bool = param(False, '', 'also record hidden topics (a name part starting with _)')
+    compression: str = param('none', '', 'chunk compression: none, zstd or lz4')
+    chunk_size: int = param(1024 * 1024, 'B', 'size of a chunk before it is written out')
+    max_bag_size: int = param(0, 'B', 'split into a new .mcap after this much data; 0 = never')
+    max_bag_duration: float = param(0.0, 's', 'split after this much message time; 0 = never')
+    flush_period: float = param(0.5, 's', 'time between flushes (the most a crash can lose)')
+    fsync: bool = param(False, '', 'fsync on every flush too (survives power loss; costs disk I/O)')
+    discovery_period: float = param(1.0, 's', 'time between looks for new topics and publishers')
+    subscription_depth: int = param(100, '', 'history depth of each recording subscription')
+
+
+PARAMETERS = (('', RecorderParams),)
 
 
 def split_list(text: str) -> List[str]:
@@ -112,8 +112,8 @@ class _Recording:
 class RecorderNode(Node):
     def __init__(self, writer_factory: Callable[..., BagWriter] = BagWriter, **node_kwargs):
         super().__init__('mcap_recorder', **node_kwargs)
-        self.params = p = declare_dataclass(self, RecorderParams)
-        report_unknown_parameters(self)
+        self.params, = declare_parameters(self, PARAMETERS)
+        p = self.params
         self.diagnostics = Diagnostics(self)
         self._topics = {self._resolve(t) for t in split_list(p.topics)}
         self._exclude = re.compile(p.exclude) if p.exclude else None

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import rclpy
@@ -27,27 +27,28 @@ from nmpcb_bag.playback import PlaybackOptions, Player
 from nmpcb_bag.qos import INFINITE_NS, RecordedQos, playback_qos
 from nmpcb_bag.reader import Bag, BagError, RawMessage, UnknownMessageType, message_class
 from nmpcb_bag.recorder_node import final_word, split_list
-from nmpcb_common.node import LATEST_QOS, declare_dataclass, report_unknown_parameters
-
-
-def _doc(text: str, default):
-    return field(default=default, metadata={'doc': text})
+from nmpcb_common.node import LATEST_QOS, declare_parameters
+from nmpcb_common.params import param
 
 
 @dataclass
 class ReplayParams:
-    bag: str = _doc('bag folder, metadata.yaml or .mcap file to play', '')
-    rate: float = _doc('playback speed factor (2.0 = twice as fast)', 1.0)
-    start_offset: float = _doc('seconds of the bag to skip at its start', 0.0)
-    topics: str = _doc('topics to play, separated by spaces or commas; empty = all', '')
-    loop: bool = _doc('start again at the end, until stopped', False)
-    clock: bool = _doc('publish the bag time on clock (for nodes with use_sim_time)', False)
-    clock_frequency: float = _doc('clock messages per second of wall time', 40.0)
-    delay: float = _doc('seconds to wait after creating publishers, for discovery to match '
-                        'subscribers before the first message', 0.5)
-    wait_for_subscribers: float = _doc('before the delay, wait up to this many seconds until '
-                                       'every replayed topic has a subscriber; 0 = do not', 0.0)
-    qos_depth: int = _doc('history depth of each replay publisher', 10)
+    bag: str = param('', '', 'bag folder, metadata.yaml or .mcap file to play')
+    rate: float = param(1.0, '', 'playback speed factor (2.0 = twice as fast)')
+    start_offset: float = param(0.0, 's', 'bag time to skip at its start')
+    topics: str = param('', '', 'topics to play, separated by spaces or commas; empty = all')
+    loop: bool = param(False, '', 'start again at the end, until stopped')
+    clock: bool = param(False, '', 'publish the bag time on clock (for nodes with use_sim_time)')
+    clock_frequency: float = param(40.0, 'Hz', 'clock messages per second of wall time')
+    delay: float = param(0.5, 's', 'wait after creating publishers, for discovery to match subscribers before the '
+                         'first message')
+    wait_for_subscribers: float = param(0.0, 's',
+                                        'before the delay, wait up to this long until every replayed topic has a '
+                                        'subscriber; 0 = do not')
+    qos_depth: int = param(10, '', 'history depth of each replay publisher')
+
+
+PARAMETERS = (('', ReplayParams),)
 
 
 def publisher_qos(recorded: RecordedQos, depth: int) -> QoSProfile:
@@ -70,8 +71,8 @@ def publisher_qos(recorded: RecordedQos, depth: int) -> QoSProfile:
 class ReplayNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__('mcap_replay', **node_kwargs)
-        self.params = p = declare_dataclass(self, ReplayParams)
-        report_unknown_parameters(self)
+        self.params, = declare_parameters(self, PARAMETERS)
+        p = self.params
         if not p.bag:
             raise BagError('no bag given (parameter bag)')
         self.bag = Bag(p.bag)

@@ -79,6 +79,22 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return code
 
 
+def _cmd_params(args: argparse.Namespace) -> int:
+    from nmpcb_bringup.parameters import NODE_MODULES, report
+    from nmpcb_common.config import config_path
+    unknown_nodes = sorted(set(args.node or []) - set(NODE_MODULES))
+    if unknown_nodes:
+        print(f'nmpcb params: no node {unknown_nodes[0]!r}; nodes: {", ".join(NODE_MODULES)}', file=sys.stderr)
+        return 2
+    try:
+        lines, unknown = report(config_path(args.config), args.node)
+    except FileNotFoundError as err:
+        print(f'nmpcb params: {err}', file=sys.stderr)
+        return 2
+    print('\n'.join(lines))
+    return 1 if unknown else 0
+
+
 def _print_rows(rows: list) -> None:
     for row in rows:
         print('  '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in row.items()))
@@ -174,6 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument('--min-clearance', type=float, default=0.0, help='m of clearance required')
     check.add_argument('--no-plots', action='store_true')
     check.set_defaults(func=_cmd_check)
+
+    params = sub.add_parser('params', help="every node's parameters: value in the config, unit, meaning "
+                                           '(exit code 1 when the config has keys no node declares)')
+    params.add_argument('config', nargs='?', default='sim_paper', help='config name or YAML path')
+    params.add_argument('--node', nargs='+', help='only these nodes')
+    params.set_defaults(func=_cmd_params)
 
     from nmpcb_bringup.dataset_cli import add_arguments
     dataset = sub.add_parser('dataset', help='generate expert data for the planner network (resumable)')

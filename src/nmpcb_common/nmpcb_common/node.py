@@ -8,7 +8,7 @@ import dataclasses
 import gc
 import signal
 import threading
-from typing import Any, Callable, Dict, Type, TypeVar
+from typing import Any, Callable, Dict, Sequence, Tuple, Type, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
-from nmpcb_common.vehicle import VehicleParams
+from nmpcb_common.params import field_default, field_info
 
 T = TypeVar('T')
 _STOP_POLL_S = 0.1
@@ -38,22 +38,26 @@ def _ros_value(value: Any) -> Any:
     return value
 
 
-def declare_dataclass(node: Node, cls: Type[T], prefix: str = '',
-                      descriptions: Dict[str, str] | None = None) -> T:
-    """Declare one ROS parameter per dataclass field (`prefix.field`, default = the field's
-    default) and return the dataclass filled with the values the node was given."""
+# A node's parameter sets: (prefix, parameter dataclass) pairs, in the order they are declared.
+Parameters = Sequence[Tuple[str, type]]
+
+
+def declare_dataclass(node: Node, cls: Type[T], prefix: str = '') -> T:
+    """Declare one ROS parameter per dataclass field (`prefix` + field name, default and
+    description from the field's param(...)) and return the dataclass filled with the values
+    the node was given."""
     values = {}
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        name = f'{prefix}.{f.name}' if prefix else f.name
+        default = field_default(f)
+        name = prefix + f.name
         if dataclasses.is_dataclass(default):
-            values[f.name] = declare_dataclass(node, type(default), name, descriptions)
+            values[f.name] = declare_dataclass(node, type(default), name + '.')
             continue
-        desc = (descriptions or {}).get(name, f.metadata.get('doc', ''))
+        info = field_info(cls, f, name)
         value = node.declare_parameter(name, _ros_value(default),
-                                       ParameterDescriptor(description=desc)).value
+                                       ParameterDescriptor(description=info.description)).value
         if isinstance(default, float) and isinstance(value, int):
             value = float(value)
         if isinstance(default, tuple):
@@ -62,8 +66,12 @@ def declare_dataclass(node: Node, cls: Type[T], prefix: str = '',
     return cls(**values)
 
 
-def declare_vehicle(node: Node) -> VehicleParams:
-    return declare_dataclass(node, VehicleParams, 'vehicle')
+def declare_parameters(node: Node, parameters: Parameters) -> list:
+    """Declare every parameter set of a node (its module's PARAMETERS), warn about parameters it
+    was given but does not have, and return the filled dataclasses in order."""
+    values = [declare_dataclass(node, cls, prefix) for prefix, cls in parameters]
+    report_unknown_parameters(node)
+    return values
 
 
 SHARED_PREFIXES = ('vehicle.',)

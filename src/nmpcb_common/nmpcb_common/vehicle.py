@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon
+from nmpcb_common.params import param
 
 
 class CommandRejected(ValueError):
@@ -18,14 +19,14 @@ class CommandRejected(ValueError):
 
 @dataclass(frozen=True)
 class VehicleParams:
-    wheelbase: float = 3.0
-    length: float = 4.6
-    width: float = 1.6
-    rear_overhang: float = 0.8
-    min_speed: float = -1.0
-    max_speed: float = 4.0
-    max_steer: float = 0.6
-    max_accel: float = 2.0
+    wheelbase: float = param(3.0, 'm', 'rear axle to front axle')
+    length: float = param(4.6, 'm', 'bumper to bumper')
+    width: float = param(1.6, 'm', 'the widest part of the car')
+    rear_overhang: float = param(0.8, 'm', 'rear bumper to rear axle (base_link)')
+    min_speed: float = param(-1.0, 'm/s', 'reverse limit (negative or 0)')
+    max_speed: float = param(4.0, 'm/s', 'forward limit')
+    max_steer: float = param(0.6, 'rad', 'front-wheel steering limit, either way')
+    max_accel: float = param(2.0, 'm/s^2', 'acceleration limit, braking too')
 
     def __post_init__(self):
         for name in ('wheelbase', 'length', 'width', 'max_steer', 'max_accel'):

@@ -7,7 +7,7 @@ ackermann_msgs is installed (a full ROS install; not the PyPI wheels)."""
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
@@ -16,12 +16,11 @@ from rclpy.node import Node
 from nmpcb_common.node import (
     LATEST_QOS,
     Diagnostics,
-    declare_dataclass,
-    declare_vehicle,
-    report_unknown_parameters,
+    declare_parameters,
     spin_node,
 )
-from nmpcb_common.vehicle import CommandRejected
+from nmpcb_common.params import param
+from nmpcb_common.vehicle import CommandRejected, VehicleParams
 from nmpcb_controller.ackermann import CommandWatchdog, DriveCommand
 
 try:
@@ -36,10 +35,10 @@ MISSING_MSGS = ('ackermann_adapter: ackermann_msgs is not installed here, so the
 
 @dataclass(frozen=True)
 class AdapterParams:
-    cmd_vel_stamped: bool = field(default=True, metadata={'doc': 'cmd_vel is TwistStamped (false: plain Twist)'})
-    command_timeout: float = field(default=0.2, metadata={'doc': 's without a fresh cmd_vel -> zero speed'})
-    publish_rate: float = field(default=50.0, metadata={'doc': 'Hz, republishing of drive (and watchdog checks)'})
-    frame_id: str = field(default='base_link', metadata={'doc': 'header.frame_id of drive'})
+    cmd_vel_stamped: bool = param(True, '', 'cmd_vel is TwistStamped (false: plain Twist)')
+    command_timeout: float = param(0.2, 's', 'no fresh cmd_vel for this long: zero speed, steering held (watchdog)')
+    publish_rate: float = param(50.0, 'Hz', 'republishing of drive, and watchdog checks')
+    frame_id: str = param('base_link', '', 'header.frame_id of drive')
 
     def __post_init__(self):
         if not (self.command_timeout > 0 and self.publish_rate > 0):
@@ -48,12 +47,13 @@ class AdapterParams:
             raise ValueError('publish_rate must check the watchdog more often than command_timeout')
 
 
+PARAMETERS = (('', AdapterParams), ('vehicle.', VehicleParams))
+
+
 class AckermannAdapter(Node):
     def __init__(self):
         super().__init__('ackermann_adapter')
-        self.p = declare_dataclass(self, AdapterParams)
-        vehicle = declare_vehicle(self)
-        report_unknown_parameters(self)
+        self.p, vehicle = declare_parameters(self, PARAMETERS)
         self.watchdog = CommandWatchdog(vehicle, self.p.command_timeout)
         self.diag = Diagnostics(self)
         self.drive_pub = self.create_publisher(AckermannDriveStamped, 'drive', LATEST_QOS)

@@ -7,7 +7,7 @@ odometry predicted over its age and the commands in flight."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -21,12 +21,12 @@ from nmpcb_common.node import (
     LATEST_QOS,
     RELIABLE_QOS,
     Diagnostics,
-    declare_dataclass,
-    declare_vehicle,
-    report_unknown_parameters,
+    declare_parameters,
     spin_node,
 )
+from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import ControlOutput, MpcController
 from nmpcb_controller.ocp import MpcParams
 
@@ -38,18 +38,19 @@ except ImportError:
 
 @dataclass(frozen=True)
 class ControllerNodeParams:
-    control_rate: float = field(default=10.0, metadata={'doc': 'Hz; the OCP step dt should be 1 / control_rate'})
-    step_on_obstacles: bool = field(default=True, metadata={
-        'doc': 'step as soon as a new obstacle set arrives (scan-synchronised, least latency); '
-               'the timer steps only when none came for a control period'})
-    odom_timeout: float = field(default=0.3, metadata={'doc': 's; older odometry -> brake'})
-    command_latency: float = field(default=0.02, metadata={
-        'doc': 's; from the timer to the command taking effect (compute + transport); the state is predicted to then'})
-    goal_tolerance: float = field(default=0.5, metadata={'doc': 'm; within this of the last plan pose, hold still'})
-    cmd_vel_stamped: bool = field(default=True, metadata={'doc': 'publish TwistStamped (false: plain Twist)'})
-    publish_drive: bool = field(default=True, metadata={'doc': 'also publish ackermann drive where ackermann_msgs imports'})
-    base_frame: str = field(default='base_link', metadata={'doc': 'frame of cmd_vel'})
-    odom_frame: str = field(default='odom', metadata={'doc': 'frame of plan, obstacles and local_plan'})
+    control_rate: float = param(10.0, 'Hz', 'control steps per second; the OCP step dt should be 1 / control_rate')
+    step_on_obstacles: bool = param(True, '',
+                                    'step as soon as a new obstacle set arrives (scan-synchronised, least latency); '
+                                    'the timer steps only when none came for a control period')
+    odom_timeout: float = param(0.3, 's', 'odometry older than this: brake')
+    command_latency: float = param(0.02, 's',
+                                   'from the timer to the command taking effect (compute + transport); the state is '
+                                   'predicted to then')
+    goal_tolerance: float = param(0.5, 'm', 'within this of the last plan pose, hold still')
+    cmd_vel_stamped: bool = param(True, '', 'publish TwistStamped (false: plain Twist)')
+    publish_drive: bool = param(True, '', 'also publish ackermann drive where ackermann_msgs imports')
+    base_frame: str = param('base_link', '', 'frame of cmd_vel')
+    odom_frame: str = param('odom', '', 'frame of plan, obstacles and local_plan')
 
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
@@ -58,13 +59,13 @@ class ControllerNodeParams:
                              'command_latency in [0, 1 / control_rate)')
 
 
+PARAMETERS = (('', ControllerNodeParams), ('', MpcParams), ('vehicle.', VehicleParams))
+
+
 class ControllerNode(Node):
     def __init__(self):
         super().__init__('mpc_controller')
-        self.p = declare_dataclass(self, ControllerNodeParams)
-        self.mpc_params = declare_dataclass(self, MpcParams)
-        self.vehicle = declare_vehicle(self)
-        report_unknown_parameters(self)
+        self.p, self.mpc_params, self.vehicle = declare_parameters(self, PARAMETERS)
         if abs(self.mpc_params.dt * self.p.control_rate - 1.0) > 1e-6:
             self.get_logger().warning(f'dt {self.mpc_params.dt} s differs from 1 / control_rate; '
                                       'the prediction and the control period disagree')

@@ -21,13 +21,14 @@ import os
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional
 
 import casadi as ca
 import numpy as np
 
+from nmpcb_common.params import param
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller import formulations
 from nmpcb_controller.formulations.block import Cover
@@ -46,48 +47,55 @@ PAD_OFFSET = 100.0
 class MpcParams:
     """Every tunable of the controller (defaults: the paper's values where it gives them)."""
 
-    formulation: str = field(default='mdd1', metadata={'doc': ' | '.join(formulations.NAMES)})
-    solver: str = field(default='fatrop_jit', metadata={
-        'doc': 'ipopt_default (the paper: default options, cold start) | ipopt | ipopt_jit | fatrop | fatrop_jit'})
-    horizon: int = field(default=11, metadata={'doc': 'N, prediction steps'})
-    cbf_horizon: int = field(default=10, metadata={'doc': 'N_CBF, steps with obstacle constraints (<= N)'})
-    gamma: float = field(default=0.9, metadata={'doc': 'DCBF decay rate per step, 0 <= gamma < 1'})
-    dt: float = field(default=0.1, metadata={'doc': 'step of the prediction model and of control [s]'})
-    weight_position: float = field(default=1.0, metadata={'doc': 'tracking weight on x and y [1/m^2]'})
-    weight_speed: float = field(default=1.0, metadata={'doc': 'tracking weight on v [s^2/m^2]'})
-    weight_heading: float = field(default=1.0, metadata={'doc': 'tracking weight on theta [1/rad^2]'})
-    weight_accel: float = field(default=0.1, metadata={'doc': 'input weight on a'})
-    weight_steer: float = field(default=0.1, metadata={'doc': 'input weight on delta'})
-    weight_accel_rate: float = field(default=0.1, metadata={'doc': 'input-rate weight on a'})
-    weight_steer_rate: float = field(default=1.0, metadata={'doc': 'input-rate weight on delta'})
-    weight_terminal: float = field(default=2.0, metadata={'doc': 'terminal weight, a multiple of the tracking weights'})
-    weight_slack: float = field(default=10.0, metadata={'doc': 'p_omega of the relaxation cost p_omega (omega - 1)^2'})
-    clearance_margin: float = field(default=0.3, metadata={'doc': 'distance the true footprint keeps from obstacles [m]'})
-    inclusion_radius: float = field(default=0.0, metadata={
-        'doc': "D_safe: obstacles nearer than this enter the OCP [m]; 0 = auto: braking distance + horizon reach + footprint + margin"})
-    max_obstacles: int = field(default=3, metadata={'doc': 'most obstacle slots in the OCP: the nearest ones in range enter'})
-    facets_per_obstacle: int = field(default=3, metadata={'doc': 'halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)'})
-    circle_sides: int = field(default=8, metadata={'doc': 'sides of the circumscribed polygon that stands for a circle'})
-    footprint_discs: int = field(default=2, metadata={'doc': 'mdd1/mpc_dcbf: discs along the car axis covering the rectangle'})
-    dual_bound: float = field(default=10.0, metadata={'doc': 'upper bound of the dual variables (keeps unused rows bounded)'})
-    dcbf_sharpness: float = field(default=10.0, metadata={'doc': 'mpc_dcbf: log-sum-exp sharpness of the smooth distance [1/m]'})
-    max_steer_rate: float = field(default=1.5, metadata={'doc': 'steering rate limit in the model [rad/s] (the car has one)'})
-    max_iter: int = field(default=100, metadata={'doc': 'solver iteration limit'})
-    tolerance: float = field(default=1e-4, metadata={'doc': 'solver tolerance (tuned solvers)'})
-    acceptable_tolerance: float = field(default=1e-3, metadata={'doc': 'solver acceptable tolerance (tuned solvers)'})
-    feasible_tolerance: float = field(default=1e-4, metadata={
-        'doc': 'an unconverged solve whose iterate violates no bound or constraint by more than this is used '
-               '(as feasible, not optimal; the plan checks still apply); 0 = only converged solves'})
-    codegen_dir: str = field(default='', metadata={'doc': "cache of compiled OCPs for the *_jit solvers; '' = ~/.cache/nmpcb/codegen"})
-    deadline: float = field(default=0.05, metadata={'doc': 'wall-time budget of one solve [s]; a later result is not used'})
-    fallback_steps: int = field(default=5, metadata={
-        'doc': 'steps the previous plan may stand in for a failed solve before the car brakes (as much as checks clear)'})
-    stop_margin: float = field(default=0.1, metadata={
-        'doc': 'clearance of the true footprint that the braking part of a certified stop keeps [m]'})
-    stop_check_spacing: float = field(default=0.1, metadata={'doc': 'travel between checked poses of a stop [m]'})
-    driver_timeout: float = field(default=0.2, metadata={
-        'doc': "the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last "
-               "(the car holds it this long, then brakes); 0 = trust the next command to come"})
+    formulation: str = param('mdd1', '', 'obstacle avoidance: ' + ' | '.join(formulations.NAMES))
+    solver: str = param('fatrop_jit', '',
+                        'ipopt_default (the paper: default options, cold start) | ipopt | ipopt_jit | fatrop | '
+                        'fatrop_jit')
+    horizon: int = param(11, '', 'N, prediction steps')
+    cbf_horizon: int = param(10, '', 'N_CBF, steps with obstacle constraints (<= N)')
+    gamma: float = param(0.9, '', 'DCBF decay rate per step, 0 <= gamma < 1')
+    dt: float = param(0.1, 's', 'step of the prediction model and of control')
+    weight_position: float = param(1.0, '1/m^2', 'tracking weight on x and y')
+    weight_speed: float = param(1.0, 's^2/m^2', 'tracking weight on v')
+    weight_heading: float = param(1.0, '1/rad^2', 'tracking weight on theta')
+    weight_accel: float = param(0.1, 's^4/m^2', 'input weight on a')
+    weight_steer: float = param(0.1, '1/rad^2', 'input weight on delta')
+    weight_accel_rate: float = param(0.1, 's^4/m^2', 'input-rate weight on a (per step)')
+    weight_steer_rate: float = param(1.0, '1/rad^2', 'input-rate weight on delta (per step)')
+    weight_terminal: float = param(2.0, '', 'terminal weight, a multiple of the tracking weights')
+    weight_slack: float = param(10.0, '', 'p_omega of the relaxation cost p_omega (omega - 1)^2')
+    clearance_margin: float = param(0.3, 'm', 'distance the true footprint keeps from obstacles')
+    inclusion_radius: float = param(0.0, 'm',
+                                    'D_safe: obstacles nearer than this enter the OCP; 0 = auto: braking distance + '
+                                    'horizon reach + footprint + margin')
+    max_obstacles: int = param(3, '', 'most obstacle slots in the OCP: the nearest ones in range enter')
+    facets_per_obstacle: int = param(3, '',
+                                     'halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, '
+                                     'safe)')
+    circle_sides: int = param(8, '', 'sides of the circumscribed polygon that stands for a circle')
+    footprint_discs: int = param(2, '', 'mdd1/mpc_dcbf: discs along the car axis covering the rectangle')
+    dual_bound: float = param(10.0, '', 'upper bound of the dual variables (keeps unused rows bounded)')
+    dcbf_sharpness: float = param(10.0, '1/m', 'mpc_dcbf: log-sum-exp sharpness of the smooth distance')
+    max_steer_rate: float = param(1.5, 'rad/s', 'steering rate limit in the model (the car has one)')
+    max_iter: int = param(100, '', 'solver iteration limit')
+    tolerance: float = param(1e-4, '', 'solver tolerance (tuned solvers)')
+    acceptable_tolerance: float = param(1e-3, '', 'solver acceptable tolerance (tuned solvers)')
+    feasible_tolerance: float = param(1e-4, '',
+                                      'an unconverged solve whose iterate violates no bound or constraint by more than'
+                                      ' this is used (as feasible, not optimal; the plan checks still apply); 0 = only'
+                                      ' converged solves')
+    codegen_dir: str = param('', '', "cache of compiled OCPs for the *_jit solvers; '' = ~/.cache/nmpcb/codegen")
+    deadline: float = param(0.05, 's', 'wall-time budget of one solve; a later result is not used')
+    fallback_steps: int = param(5, '',
+                                'steps the previous plan may stand in for a failed solve before the car brakes (as '
+                                'much as checks clear)')
+    stop_margin: float = param(0.1, 'm',
+                               'clearance of the true footprint that the braking part of a certified stop keeps')
+    stop_check_spacing: float = param(0.1, 'm', 'travel between checked poses of a stop')
+    driver_timeout: float = param(0.2, 's',
+                                  "the driver's cmd_vel watchdog: every command must leave a clear stop even if it is "
+                                  'the last (the car holds it this long, then brakes); 0 = trust the next command to '
+                                  'come')
 
     def __post_init__(self):
         chosen = formulations.formulation(self.formulation)

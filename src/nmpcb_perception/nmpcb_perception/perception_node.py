@@ -24,8 +24,7 @@ from nmpcb_common.node import (
     RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
-    declare_dataclass,
-    report_unknown_parameters,
+    declare_parameters,
     spin_node,
 )
 from nmpcb_perception.odometry import NEWER_THAN_ODOMETRY
@@ -33,12 +32,13 @@ from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanResult, ScanToPolygons
 from nmpcb_perception.scan import normalise_frame
 
+PARAMETERS = (('', PerceptionParams),)
+
 
 class PerceptionNode(Node):
     def __init__(self, **node_options):
         super().__init__('scan_to_polygons', **node_options)
-        self.params = declare_dataclass(self, PerceptionParams)
-        report_unknown_parameters(self)
+        self.params, = declare_parameters(self, PARAMETERS)
         self.core = ScanToPolygons(self.params)
         self.diagnostics = Diagnostics(self)
         self._markers = self.create_publisher(MarkerArray, 'obstacles', LATEST_QOS)

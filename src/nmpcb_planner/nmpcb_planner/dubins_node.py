@@ -1,6 +1,8 @@
 """`dubins_planner`: the obstacle-unaware baseline node (the Dubins curve to the goal)."""
 from nmpcb_common.node import spin_node
-from nmpcb_planner.planner_node import PlannerNode
+from nmpcb_planner.planner_node import PARAMETERS, PlannerNode
+
+__all__ = ["PARAMETERS", "main"]
 
 
 def main(args=None) -> None:

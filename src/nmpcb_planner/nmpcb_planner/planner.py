@@ -20,13 +20,14 @@ stand at without touching an obstacle is refused.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
 from nmpcb_common.geometry import ConvexPolygon, Obstacle, clearance
+from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import shortest_path, time_parametrize
@@ -37,18 +38,23 @@ from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
 
 @dataclass(frozen=True)
 class PlannerParams:
-    model_path: str = field(default='', metadata={'doc': "model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's; unused by the baseline)"})
-    reference_speed: float = field(default=3.0, metadata={'doc': 'cruise speed of the reference [m/s]'})
-    goal_decel: float = field(default=1.0, metadata={'doc': 'deceleration of the reference into the goal [m/s^2]'})
-    radius_factor: float = field(default=1.2, metadata={'doc': "plans' Dubins turning radius, a multiple of the car's minimum"})
-    path_step: float = field(default=0.25, metadata={'doc': 'arc-length spacing of the published plan [m]'})
-    target_clearance: float = field(default=0.5, metadata={'doc': "least footprint clearance at a predicted target [m]"})
-    max_detour: float = field(default=1.5, metadata={'doc': 'a plan longer than this times the straight distance is a loop: rejected'})
-    goal_distance: float = field(default=0.0, metadata={'doc': "plan to the goal itself within this distance [m]; 0 = the larger of the model's lookahead and two turning radii"})
-    goal_tolerance: float = field(default=1.0, metadata={'doc': 'within this distance the goal is reached and the plan holds [m]'})
-    threads: int = field(default=1, metadata={'doc': 'torch CPU threads'})
-    torchscript: bool = field(default=False, metadata={
-        'doc': "run the network's encoders (reference path, grid) compiled to TorchScript (export_torchscript); the per-step decoder tick runs in numpy either way"})
+    model_path: str = param('', '',
+                            "model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's; "
+                            'unused by the baseline)')
+    reference_speed: float = param(3.0, 'm/s', 'cruise speed of the reference')
+    goal_decel: float = param(1.0, 'm/s^2', 'deceleration of the reference into the goal')
+    radius_factor: float = param(1.2, '', "plans' Dubins turning radius, a multiple of the car's minimum")
+    path_step: float = param(0.25, 'm', 'arc-length spacing of the published plan')
+    target_clearance: float = param(0.5, 'm', 'least footprint clearance at a predicted target')
+    max_detour: float = param(1.5, '', 'a plan longer than this times the straight distance is a loop: rejected')
+    goal_distance: float = param(0.0, 'm',
+                                 "plan to the goal itself within this distance; 0 = the larger of the model's "
+                                 'lookahead and two turning radii')
+    goal_tolerance: float = param(1.0, 'm', 'within this distance the goal is reached and the plan holds')
+    threads: int = param(1, '', 'torch CPU threads')
+    torchscript: bool = param(False, '',
+                              "run the network's encoders (reference path, grid) compiled to TorchScript "
+                              '(export_torchscript); the per-step decoder tick runs in numpy either way')
 
     def __post_init__(self):
         for name in ('reference_speed', 'goal_decel', 'radius_factor', 'path_step', 'max_detour', 'goal_tolerance'):

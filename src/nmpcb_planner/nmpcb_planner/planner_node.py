@@ -4,13 +4,13 @@ stamped with its reference time) and the target out. The planning is all in plan
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from nmpcb_common.inputs import PlanningInputs
@@ -19,44 +19,49 @@ from nmpcb_common.node import (
     LATEST_QOS,
     RELIABLE_QOS,
     Diagnostics,
-    declare_dataclass,
-    declare_vehicle,
-    report_unknown_parameters,
+    declare_parameters,
 )
+from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, PlannerResult
+
+
+@dataclass(frozen=True)
+class PlannerNodeParams:
+    rate: float = param(10.0, 'Hz', 'planning steps per second')
+    frame_id: str = param('odom', '', 'frame of odom, goal_pose, obstacles and plan')
+    goal: tuple = param((float('nan'),) * 3, 'm, m, rad', '[x, y, theta] used until a goal_pose arrives; NaN = none')
+    odom_jump_tolerance: float = param(1.0, 'm', 'odometry moving farther than the car can drive plus this between '
+                                       'two messages is a jump (a reset, a new scenario): the planner starts a new '
+                                       'episode')
+
+    def __post_init__(self):
+        if not (self.rate > 0 and self.odom_jump_tolerance > 0):
+            raise ValueError('rate and odom_jump_tolerance must be positive')
+        if len(self.goal) != 3:
+            raise ValueError('goal must be [x, y, theta]')
+
+
+PARAMETERS = (('', PlannerNodeParams), ('planner.', PlannerParams), ('vehicle.', VehicleParams))
 
 
 class PlannerNode(Node):
     def __init__(self, name: str, use_network: bool):
         super().__init__(name)
-        self.rate = self.declare_parameter('rate', 10.0, ParameterDescriptor(
-            description='planning steps per second [Hz]')).value
-        self.frame_id = self.declare_parameter('frame_id', 'odom', ParameterDescriptor(
-            description='frame of odom, goal_pose, obstacles and plan')).value
-        default_goal = self.declare_parameter('goal', [], ParameterDescriptor(
-            dynamic_typing=True, description='[x, y, theta] used until a goal_pose arrives; [] = none')).value
-        jump = self.declare_parameter('odom_jump_tolerance', 1.0, ParameterDescriptor(
-            description='odometry moving farther than the car can drive plus this between two messages is a '
-                        'jump (a reset, a new scenario): the planner starts a new episode [m]')).value
-        if not self.rate > 0:
-            raise ValueError(f'rate must be positive, got {self.rate}')
-        if not jump > 0:
-            raise ValueError(f'odom_jump_tolerance must be positive, got {jump}')
-        params = declare_dataclass(self, PlannerParams, 'planner')
-        vehicle = declare_vehicle(self)
+        self.p, params, vehicle = declare_parameters(self, PARAMETERS)
         self.core = NeuralDubinsPlanner(params, vehicle, use_network)
-        report_unknown_parameters(self)
         self._refused_goal: Optional[np.ndarray] = None
         self._reached_goal: Optional[np.ndarray] = None
         self.diagnostics = Diagnostics(self)
-        self.inputs = PlanningInputs(self, self.diagnostics, self.frame_id, vehicle.max_speed, jump)
-        if default_goal:
-            self.inputs.set_goal(np.asarray(default_goal, dtype=float), 'parameter goal')
+        self.inputs = PlanningInputs(self, self.diagnostics, self.p.frame_id, vehicle.max_speed,
+                                     self.p.odom_jump_tolerance)
+        if np.all(np.isfinite(self.p.goal)):
+            self.inputs.set_goal(np.array(self.p.goal, dtype=float), 'parameter goal')
         self.inputs.subscribe(goal=True)
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.target_pub = self.create_publisher(PoseStamped, 'plan/target', RELIABLE_QOS)
-        self.create_timer(1.0 / self.rate, self._step)
+        self.create_timer(1.0 / self.p.rate, self._step)
 
     # --- the step ---------------------------------------------------------------------------
 
@@ -97,12 +102,12 @@ class PlannerNode(Node):
     def _pose(self, x: float, y: float, theta: float, stamp) -> PoseStamped:
         msg = PoseStamped()
         msg.header.stamp = stamp
-        msg.header.frame_id = self.frame_id
+        msg.header.frame_id = self.p.frame_id
         msg.pose.position.x, msg.pose.position.y = float(x), float(y)
         msg.pose.orientation = yaw_to_quaternion(float(theta))
         return msg
 
     def _publish(self, result: PlannerResult, now: float) -> None:
-        path = plan_to_path(result.plan, self.frame_id, seconds_to_stamp(now))
+        path = plan_to_path(result.plan, self.p.frame_id, seconds_to_stamp(now))
         self.plan_pub.publish(path)
         self.target_pub.publish(self._pose(*result.target, path.header.stamp))

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Dict, List, Optional, Sequence
 
 import casadi as ca
@@ -33,6 +33,7 @@ import numpy as np
 
 from nmpcb_common.geometry import polygon_distance, wrap_angle
 from nmpcb_common.obstacles import ObstacleSet
+from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import shortest_path, time_parametrize, turn_and_straight
@@ -53,46 +54,52 @@ FAILED = 'failed'
 class RdaParams:
     """Every tunable of the RDA planner (defaults: RDA's published defaults where it has them)."""
 
-    horizon: int = field(default=10, metadata={'doc': 'receding horizon, steps'})
-    dt: float = field(default=0.1, metadata={'doc': 'step of the model and of the plan [s]'})
-    reference: str = field(default='global', metadata={
-        'doc': 'reference path: global (an A* plan around the obstacles in view) | dubins (obstacle-unaware Dubins curve to the goal pose)'})
-    global_resolution: float = field(default=0.75, metadata={'doc': 'cell size of the global A* [m]'})
-    global_inflation: float = field(default=1.5, metadata={'doc': 'the global path keeps the rear axle this far from obstacles where it can [m]'})
-    global_margin: float = field(default=8.0, metadata={'doc': 'the global search covers the box around car and goal grown by this [m]'})
-    global_approach: float = field(default=15.0, metadata={
-        'doc': 'the global path ends in a turn and a straight into the goal from as far back as this where that is clear [m]'})
-    global_replan_period: float = field(default=1.0, metadata={'doc': 'the global path is searched again this often, and on a new goal [s]'})
-    cruise_speed: float = field(default=3.0, metadata={'doc': 'speed of the reference [m/s]'})
-    goal_decel: float = field(default=1.0, metadata={'doc': 'deceleration of the reference to stop at the goal [m/s^2]'})
-    radius_factor: float = field(default=1.2, metadata={'doc': 'Dubins turning radius, a multiple of the car minimum'})
-    path_step: float = field(default=0.25, metadata={'doc': 'arc-length sampling of the reference [m]'})
-    weight_position: float = field(default=1.0, metadata={'doc': 'tracking weight on x, y [1/m^2]'})
-    weight_speed: float = field(default=0.5, metadata={'doc': 'tracking weight on v [s^2/m^2]'})
-    weight_heading: float = field(default=0.5, metadata={'doc': 'tracking weight on theta [1/rad^2]'})
-    weight_terminal: float = field(default=2.0, metadata={'doc': 'terminal tracking weight, a multiple of the stage weights'})
-    weight_accel: float = field(default=0.1, metadata={'doc': 'input weight on a [s^4/m^2]'})
-    weight_steer: float = field(default=0.1, metadata={'doc': 'input weight on delta [1/rad^2]'})
-    weight_steer_rate: float = field(default=1.0, metadata={'doc': 'weight on the change of delta per step [1/rad^2]'})
-    safety_reward: float = field(default=10.0, metadata={'doc': 'eta: cost reward per metre of safety distance d_t, per step [1/m]'})
-    min_sd: float = field(default=0.1, metadata={'doc': 'least safety distance the plan keeps from obstacles [m]'})
-    max_sd: float = field(default=1.0, metadata={'doc': 'largest safety distance worth rewarding [m]'})
-    rho_distance: float = field(default=2000.0, metadata={'doc': 'ADMM penalty on the distance constraint I >= 0 [1/m^2]'})
-    rho_rotation: float = field(default=1.0, metadata={'doc': 'ADMM penalty on the rotation coupling H = 0'})
-    coupling_range: float = field(default=2.0, metadata={
-        'doc': 'the rotation coupling binds obstacles nearer the planned rectangle than this; farther ones leave the heading free [m]'})
-    max_iterations: int = field(default=4, metadata={'doc': 'ADMM iterations per planning step at most'})
-    tolerance: float = field(default=0.02, metadata={'doc': 'ADMM stops when constraint residual and position change are below [m]'})
-    max_obstacles: int = field(default=5, metadata={'doc': 'most obstacles in the problem: the nearest in range'})
-    circle_sides: int = field(default=8, metadata={'doc': 'sides of the circumscribed polygon standing for a circle'})
-    inclusion_radius: float = field(default=0.0, metadata={
-        'doc': 'obstacles nearer the car than this enter [m]; 0 = auto: horizon reach at top speed + footprint + max_sd'})
-    max_steer_rate: float = field(default=1.5, metadata={'doc': 'steering rate limit of the model [rad/s]'})
-    qp_solver: str = field(default='osqp', metadata={'doc': 'QP solver of the trajectory step: osqp | qrqp | proxqp'})
-    clearance_slack: float = field(default=0.05, metadata={
-        'doc': 'a plan nearer an obstacle than min_sd minus this (true rectangle) is not converged [m]'})
-    plan_tail: bool = field(default=True, metadata={
-        'doc': 'append the reference path from the horizon end to the goal, so the plan outlasts any controller horizon'})
+    horizon: int = param(10, '', 'receding horizon, steps')
+    dt: float = param(0.1, 's', 'step of the model and of the plan')
+    reference: str = param('global', '',
+                           'reference path: global (an A* plan around the obstacles in view) | dubins '
+                           '(obstacle-unaware Dubins curve to the goal pose)')
+    global_resolution: float = param(0.75, 'm', 'cell size of the global A*')
+    global_inflation: float = param(1.5, 'm',
+                                    'the global path keeps the rear axle this far from obstacles where it can')
+    global_margin: float = param(8.0, 'm', 'the global search covers the box around car and goal grown by this')
+    global_approach: float = param(15.0, 'm',
+                                   'the global path ends in a turn and a straight into the goal from as far back as '
+                                   'this where that is clear')
+    global_replan_period: float = param(1.0, 's', 'the global path is searched again this often, and on a new goal')
+    cruise_speed: float = param(3.0, 'm/s', 'speed of the reference')
+    goal_decel: float = param(1.0, 'm/s^2', 'deceleration of the reference to stop at the goal')
+    radius_factor: float = param(1.2, '', 'Dubins turning radius, a multiple of the car minimum')
+    path_step: float = param(0.25, 'm', 'arc-length sampling of the reference')
+    weight_position: float = param(1.0, '1/m^2', 'tracking weight on x, y')
+    weight_speed: float = param(0.5, 's^2/m^2', 'tracking weight on v')
+    weight_heading: float = param(0.5, '1/rad^2', 'tracking weight on theta')
+    weight_terminal: float = param(2.0, '', 'terminal tracking weight, a multiple of the stage weights')
+    weight_accel: float = param(0.1, 's^4/m^2', 'input weight on a')
+    weight_steer: float = param(0.1, '1/rad^2', 'input weight on delta')
+    weight_steer_rate: float = param(1.0, '1/rad^2', 'weight on the change of delta per step')
+    safety_reward: float = param(10.0, '1/m', 'eta: cost reward per metre of safety distance d_t, per step')
+    min_sd: float = param(0.1, 'm', 'least safety distance the plan keeps from obstacles')
+    max_sd: float = param(1.0, 'm', 'largest safety distance worth rewarding')
+    rho_distance: float = param(2000.0, '1/m^2', 'ADMM penalty on the distance constraint I >= 0')
+    rho_rotation: float = param(1.0, '', 'ADMM penalty on the rotation coupling H = 0')
+    coupling_range: float = param(2.0, 'm',
+                                  'the rotation coupling binds obstacles nearer the planned rectangle than this; '
+                                  'farther ones leave the heading free')
+    max_iterations: int = param(4, '', 'ADMM iterations per planning step at most')
+    tolerance: float = param(0.02, 'm', 'ADMM stops when constraint residual and position change are below')
+    max_obstacles: int = param(5, '', 'most obstacles in the problem: the nearest in range')
+    circle_sides: int = param(8, '', 'sides of the circumscribed polygon standing for a circle')
+    inclusion_radius: float = param(0.0, 'm',
+                                    'obstacles nearer the car than this enter; 0 = auto: horizon reach at top speed + '
+                                    'footprint + max_sd')
+    max_steer_rate: float = param(1.5, 'rad/s', 'steering rate limit of the model')
+    qp_solver: str = param('osqp', '', 'QP solver of the trajectory step: osqp | qrqp | proxqp')
+    clearance_slack: float = param(0.05, 'm',
+                                   'a plan nearer an obstacle than min_sd minus this (true rectangle) is not converged')
+    plan_tail: bool = param(True, '',
+                            'append the reference path from the horizon end to the goal, so the plan outlasts any '
+                            'controller horizon')
 
     def __post_init__(self):
         if self.qp_solver not in QP_SOLVERS:
@@ -111,10 +118,6 @@ class RdaParams:
         for name in ('goal_decel', 'safety_reward', 'inclusion_radius', 'clearance_slack'):
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must not be negative')
-
-
-def parameter_docs() -> Dict[str, str]:
-    return {f.name: f.metadata.get('doc', '') for f in fields(RdaParams)}
 
 
 @dataclass

@@ -5,7 +5,7 @@ published again (its stamps are absolute times, so a controller reads it moved o
 with none yet a plan that holds the car where it is; every failure is counted on diagnostics."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -17,22 +17,23 @@ from nmpcb_common.msgconv import plan_to_path
 from nmpcb_common.node import (
     LATEST_QOS,
     Diagnostics,
-    declare_dataclass,
-    declare_vehicle,
-    report_unknown_parameters,
+    declare_parameters,
     spin_node,
 )
+from nmpcb_common.params import param
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.rda import CONVERGED, RdaParams, RdaPlanner, RdaResult
 
 
 @dataclass(frozen=True)
 class RdaNodeParams:
-    plan_rate: float = field(default=10.0, metadata={'doc': 'Hz; planning calls (RDA replans every dt)'})
-    odom_timeout: float = field(default=0.5, metadata={'doc': 's; older odometry -> no new plan'})
-    goal: tuple = field(default=(float('nan'),) * 3, metadata={'doc': '[x, y, theta] in odom; NaN = wait for goal_pose'})
-    odom_frame: str = field(default='odom', metadata={'doc': 'frame of plan, goal and obstacles'})
-    odom_jump_tolerance: float = field(default=1.0, metadata={
-        'doc': 'm; odometry moving farther than the car can drive plus this is a jump: the planner starts afresh'})
+    plan_rate: float = param(10.0, 'Hz', 'planning calls per second (RDA replans every dt)')
+    odom_timeout: float = param(0.5, 's', 'odometry older than this: no new plan')
+    goal: tuple = param((float('nan'),) * 3, 'm, m, rad', '[x, y, theta] in odom; NaN = wait for goal_pose')
+    odom_frame: str = param('odom', '', 'frame of plan, goal and obstacles')
+    odom_jump_tolerance: float = param(1.0, 'm',
+                                       'odometry moving farther than the car can drive plus this is a jump: the '
+                                       'planner starts afresh')
 
     def __post_init__(self):
         if not (self.plan_rate > 0 and self.odom_timeout > 0 and self.odom_jump_tolerance > 0):
@@ -41,14 +42,14 @@ class RdaNodeParams:
             raise ValueError('goal must be [x, y, theta]')
 
 
+PARAMETERS = (('', RdaNodeParams), ('', RdaParams), ('vehicle.', VehicleParams))
+
+
 class RdaNode(Node):
     def __init__(self, **node_options):
         # node_options (context, parameter_overrides) let a test hold the node in its process.
         super().__init__('rda_planner', **node_options)
-        self.p = declare_dataclass(self, RdaNodeParams)
-        self.rda_params = declare_dataclass(self, RdaParams)
-        self.vehicle = declare_vehicle(self)
-        report_unknown_parameters(self)
+        self.p, self.rda_params, self.vehicle = declare_parameters(self, PARAMETERS)
         self.planner = RdaPlanner(self.rda_params, self.vehicle)
         self.diag = Diagnostics(self)
         self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame, self.vehicle.max_speed,

@@ -11,22 +11,23 @@ from typing import Sequence
 import numpy as np
 
 from nmpcb_common.geometry import Circle, Obstacle
+from nmpcb_common.params import param
 from nmpcb_common.scan import LaserScanData
 
 
 @dataclass(frozen=True)
 class LidarParams:
-    beams: int = 360
-    fov: float = 2 * np.pi
-    range_min: float = 0.1
-    range_max: float = 20.0
-    rate: float = 10.0
-    mount_x: float = 0.0
-    mount_y: float = 0.0
-    mount_yaw: float = 0.0
-    noise_std: float = 0.01
-    dropout_prob: float = 0.0
-    frame_id: str = 'laser'
+    beams: int = param(360, '', 'beams per scan')
+    fov: float = param(2 * np.pi, 'rad', 'field of view, centred on the laser x axis')
+    range_min: float = param(0.1, 'm', 'nearest return; nearer is -Inf (REP-117)')
+    range_max: float = param(20.0, 'm', 'farthest return; nothing within is +Inf (REP-117)')
+    rate: float = param(10.0, 'Hz', 'scans per second')
+    mount_x: float = param(0.0, 'm', 'laser position in base_link')
+    mount_y: float = param(0.0, 'm', 'laser position in base_link')
+    mount_yaw: float = param(0.0, 'rad', 'laser heading in base_link')
+    noise_std: float = param(0.01, 'm', 'standard deviation of the Gaussian range noise')
+    dropout_prob: float = param(0.0, '', 'probability of a dropped beam (NaN)')
+    frame_id: str = param('laser', '', 'frame_id of the scans')
 
     def __post_init__(self):
         if self.beams < 2 or not 0 < self.fov <= 2 * np.pi + 1e-9:

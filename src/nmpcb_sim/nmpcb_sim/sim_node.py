@@ -20,13 +20,12 @@ from nmpcb_common.node import (
     RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
-    declare_dataclass,
-    declare_vehicle,
-    report_unknown_parameters,
+    declare_parameters,
     spin_node,
 )
+from nmpcb_common.params import param
 from nmpcb_common.scenario import ScenarioError
-from nmpcb_common.vehicle import CommandRejected
+from nmpcb_common.vehicle import CommandRejected, VehicleParams
 from nmpcb_sim.generators import load_scenario
 from nmpcb_sim.lidar import Lidar, LidarParams
 from nmpcb_sim.world import Outcome, SimParams, Simulator
@@ -40,32 +39,32 @@ except ImportError:
 
 @dataclass(frozen=True)
 class SimNodeParams:
-    scenario: str = 'default'
-    seed: int = 0
-    odom_rate: float = 50.0
-    imu_rate: float = 50.0
-    publish_clock: bool = False
-    clock_rate: float = 100.0
-    publish_ground_truth_obstacles: bool = False
-    ground_truth_rate: float = 10.0
-    publish_goal: bool = True
-    circle_sides: int = 16
-    cmd_vel_stamped: bool = True
-    odom_frame: str = 'odom'
-    base_frame: str = 'base_link'
-    imu_frame: str = 'imu_link'
-    status_rate: float = 2.0
-    gravity: float = 9.80665
+    scenario: str = param('default', '', 'embedded scenario name or a scenario YAML path')
+    seed: int = param(0, '', 'seed of the LiDAR noise and dropouts')
+    odom_rate: float = param(50.0, 'Hz', 'odom, and the physics catching up with the wall clock')
+    imu_rate: float = param(50.0, 'Hz', 'publishing of imu/data')
+    publish_clock: bool = param(False, '', "publish /clock from the simulator's time")
+    clock_rate: float = param(100.0, 'Hz', '/clock, when published')
+    publish_ground_truth_obstacles: bool = param(False, '', "publish the scenario's obstacles on `obstacles` "
+                                                 '(in place of perception)')
+    ground_truth_rate: float = param(10.0, 'Hz', 'sim/ground_truth (always), and obstacles when asked')
+    publish_goal: bool = param(True, '', "publish the scenario's goal on goal_pose (latched, repeated at status_rate)")
+    circle_sides: int = param(16, '', 'circles are published as circumscribed polygons of this many sides')
+    cmd_vel_stamped: bool = param(True, '', 'cmd_vel is TwistStamped (false: plain Twist)')
+    odom_frame: str = param('odom', '', 'frame of odom, obstacles and the goal')
+    base_frame: str = param('base_link', '', 'child frame of odom: the rear-axle centre')
+    imu_frame: str = param('imu_link', '', 'frame_id of imu/data')
+    status_rate: float = param(2.0, 'Hz', 'sim/status and diagnostics')
+    gravity: float = param(9.80665, 'm/s^2', 'the IMU z acceleration')
+
+
+PARAMETERS = (('', SimNodeParams), ('vehicle.', VehicleParams), ('sim.', SimParams), ('lidar.', LidarParams))
 
 
 class AckermannSim(Node):
     def __init__(self):
         super().__init__('ackermann_sim')
-        self.p = declare_dataclass(self, SimNodeParams)
-        self.vehicle = declare_vehicle(self)
-        sim_params = declare_dataclass(self, SimParams, 'sim')
-        lidar_params = declare_dataclass(self, LidarParams, 'lidar')
-        report_unknown_parameters(self)
+        self.p, self.vehicle, sim_params, lidar_params = declare_parameters(self, PARAMETERS)
         try:
             scenario = load_scenario(self.p.scenario)
         except ScenarioError as err:

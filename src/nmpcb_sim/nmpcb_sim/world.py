@@ -13,6 +13,7 @@ from enum import Enum
 import numpy as np
 
 from nmpcb_common.geometry import clearance, wrap_angle
+from nmpcb_common.params import param
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import CommandRejected, VehicleParams, bicycle_step
 
@@ -27,10 +28,10 @@ class Outcome(str, Enum):
 
 @dataclass(frozen=True)
 class SimParams:
-    physics_rate: float = 200.0
-    command_timeout: float = 0.2
-    max_steer_rate: float = 1.5
-    speed_tolerance: float = 0.05
+    physics_rate: float = param(200.0, 'Hz', 'integration of eq. (25), finer than control')
+    command_timeout: float = param(0.2, 's', 'no fresh cmd_vel for this long: brake to a stop (the watchdog)')
+    max_steer_rate: float = param(1.5, 'rad/s', 'steering actuator rate')
+    speed_tolerance: float = param(0.05, 'm/s', 'commands beyond the speed limits by more than this are rejected')
 
     def __post_init__(self):
         if self.physics_rate <= 0 or self.command_timeout <= 0 or self.max_steer_rate <= 0:
