@@ -29,7 +29,8 @@ def test_dependencies_are_depth_first_and_sorted():
 @needs_shared(ROSBAG2_FILES)
 def test_same_layout_as_real_rosbag2():
     """rosbag2 recorded only_topics.mcap; its .msg texts are another distro's, but which
-    definitions come in which order, and the root text, must match."""
+    definitions come in which order, and the root text, must match.
+    """
     from mcap.reader import make_reader
     path = ROSBAG2_FILES / 'rosbag2_cpp/test/rosbag2_cpp/bags/only_topics.mcap'
     with open(path, 'rb') as fh:

@@ -1,5 +1,6 @@
 """The mcap_recorder node against a live graph: a real recorder process stopped with SIGINT
-or killed with SIGKILL, and an in-process recorder whose disk fills up."""
+or killed with SIGKILL, and an in-process recorder whose disk fills up.
+"""
 from __future__ import annotations
 
 import signal

@@ -1,5 +1,6 @@
 """Bags written by BagWriter read back, message for message, with rosbags (folder and lone
-file), mcap_ros2 and our reader; splitting, compression, crash and disk-full behaviour."""
+file), mcap_ros2 and our reader; splitting, compression, crash and disk-full behaviour.
+"""
 from __future__ import annotations
 
 import shutil

@@ -1,5 +1,6 @@
 """`nmpcb bench tables`: the CI-sized run end to end, resuming from its journal, and the
-perception variant of one run."""
+perception variant of one run.
+"""
 import json
 
 from nmpcb_bringup import cli

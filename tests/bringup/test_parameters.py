@@ -1,5 +1,6 @@
 """One way to document a parameter (param(default, unit, doc)), every node's parameters listed
-from it by `nmpcb params`, and config files that set every one of them."""
+from it by `nmpcb params`, and config files that set every one of them.
+"""
 import re
 import subprocess
 import sys

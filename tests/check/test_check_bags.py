@@ -1,5 +1,6 @@
 """`nmpcb check` on real recordings: a drive into a wall fails, a clean drive to the goal passes,
-a user error is a message and exit code 2, not a traceback."""
+a user error is a message and exit code 2, not a traceback.
+"""
 import subprocess
 import sys
 import time

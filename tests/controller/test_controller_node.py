@@ -1,5 +1,6 @@
 """The mpc_controller node in a real graph: with the sim past an obstacle to the goal, and alone
-with odometry fed (then withheld) by the test."""
+with odometry fed (then withheld) by the test.
+"""
 import time
 
 import numpy as np

@@ -1,6 +1,7 @@
 """Checks of perception output, written independently of the implementation: exact point-to-edge
 distances and ray-polygon intersections (Cyrus-Beck), over every pair that a bounding-circle test
-cannot rule out, vectorised with numpy."""
+cannot rule out, vectorised with numpy.
+"""
 from __future__ import annotations
 
 from typing import Sequence
@@ -39,7 +40,8 @@ class PolygonSet:
 
     def invalid(self) -> np.ndarray:
         """Indices of polygons that are not finite, convex, counter-clockwise, with >= 3 vertices
-        and no degenerate edge (what nmpcb_common.geometry.ConvexPolygon accepts, and then some)."""
+        and no degenerate edge (what nmpcb_common.geometry.ConvexPolygon accepts, and then some).
+        """
         if not self.count:
             return np.zeros(0, dtype=int)
         bad = self.size < 3
@@ -50,7 +52,8 @@ class PolygonSet:
 
     def boundary_distance(self, points: np.ndarray, within: float) -> np.ndarray:
         """Distance from each point to the nearest polygon boundary, where that is below `within`
-        (inf otherwise)."""
+        (inf otherwise).
+        """
         best = np.full(len(points), np.inf)
         if not self.count:
             return best
@@ -66,7 +69,8 @@ class PolygonSet:
 
     def crossed_by(self, origin: np.ndarray, directions: np.ndarray, reach: np.ndarray) -> np.ndarray:
         """Whether each ray segment origin + l * direction, 0 <= l <= reach, passes through the
-        interior of any polygon (deeper than TOUCH)."""
+        interior of any polygon (deeper than TOUCH).
+        """
         crossed = np.zeros(len(directions), dtype=bool)
         if not self.count:
             return crossed

@@ -18,7 +18,8 @@ def synthetic_scan(obstacles: Sequence[Obstacle], laser_pose=(0.0, 0.0, 0.0), st
                    noise: float = 0.0, rng: np.random.Generator | None = None, beams: int = BEAMS,
                    fov: float = 2 * math.pi, frame_id: str = 'laser') -> LaserScanData:
     """A REP-117 scan from a laser at laser_pose (x, y, yaw in odom): +Inf where nothing is hit.
-    noise: half-width of uniform range noise (m), so that it is bounded."""
+    noise: half-width of uniform range noise (m), so that it is bounded.
+    """
     lidar = Lidar(LidarParams(beams=beams, fov=fov, range_min=RANGE_MIN, range_max=RANGE_MAX, noise_std=0.0))
     ranges = lidar.scan(np.asarray(laser_pose, dtype=float), obstacles).astype(float)
     if noise > 0:

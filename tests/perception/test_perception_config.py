@@ -1,5 +1,6 @@
 """The node's parameters (dataclass, declared ROS parameters, config/perception_params.yaml), the
-figure script and the benchmark rows."""
+figure script and the benchmark rows.
+"""
 import dataclasses
 import math
 from pathlib import Path

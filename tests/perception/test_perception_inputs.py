@@ -1,5 +1,6 @@
 """Bad scans and odometry: each is refused or cleaned per REP-117 and counted, never a crash,
-never a non-finite or non-convex polygon."""
+never a non-finite or non-convex polygon.
+"""
 import math
 from dataclasses import replace
 

@@ -1,6 +1,7 @@
 """Perception on every scan of two real recordings (SICK LMS with corrected odometry, Hokuyo URG
 without odometry): polygons hug the returns, never cover the free space in front of them, stay
-valid convex polygons, and their number is stable while the robot stands nearly still."""
+valid convex polygons, and their number is stable while the robot stands nearly still.
+"""
 from dataclasses import replace
 
 import numpy as np
@@ -115,7 +116,8 @@ def nearly_still(results, step=0.03, turn=0.01):
 def test_polygon_count_is_stable_while_the_sick_robot_stands_nearly_still(sick_audit):
     """Stable: between consecutive scans taken within 3 cm and 0.01 rad of each other in this
     static building, the polygons from the scan change in number by at most max(3, 20 %), all
-    polygons (with the remembered ones) by at most max(5, 30 %), and most ids carry over."""
+    polygons (with the remembered ones) by at most max(5, 30 %), and most ids carry over.
+    """
     results, _, _ = sick_audit
     still = nearly_still(results)
     assert len(still) >= 50

@@ -93,7 +93,8 @@ def test_obstacle_unaware_baseline_goes_straight_to_the_goal():
 
 def test_shipped_model_scales_to_the_small_car():
     """The scene frame makes the 1/10 problem the same numbers: the shipped model's targets for
-    a 1/10 copy of a scene (car included) are the paper-scale targets / 10."""
+    a 1/10 copy of a scene (car included) are the paper-scale targets / 10.
+    """
     from nmpcb_sim.generators import GeneratorParams, generate_square
     big_car = VehicleParams()
     small_car = VehicleParams(**{k: (v * 0.1 if k in ('wheelbase', 'length', 'width', 'rear_overhang') else v)

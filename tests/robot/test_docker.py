@@ -1,6 +1,7 @@
 """The Docker images and compose file, checked without a Docker engine: every COPY source exists,
 the commands they run name real files, pip installs only pinned versions equal to
-requirements.txt, and the compose graph stays off the network."""
+requirements.txt, and the compose graph stays off the network.
+"""
 import re
 import shlex
 from pathlib import Path

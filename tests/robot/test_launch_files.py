@@ -5,7 +5,8 @@ Where `launch`/`launch_ros` are absent (the PyPI wheels), a stand-in records the
 DeclareLaunchArgument(...) calls that generate_launch_description() makes; the node list is then
 evaluated the way `ros2 launch` does: launch configurations from the argument defaults plus the
 command line's `name:=value`, then the OpaqueFunction. Where the real packages are installed the
-last test runs the files through them too."""
+last test runs the files through them too.
+"""
 import ast
 import importlib.util
 import sys
@@ -53,7 +54,8 @@ class FakeLaunchDescription:
 @pytest.fixture
 def fake_launch(monkeypatch):
     """`launch` and `launch_ros` stand-ins in sys.modules, and every node module 'installed' so
-    that the table itself is under test, whatever the other packages hold today."""
+    that the table itself is under test, whatever the other packages hold today.
+    """
     launch = types.ModuleType('launch')
     launch.LaunchDescription = FakeLaunchDescription
     actions = types.ModuleType('launch.actions')

@@ -134,7 +134,8 @@ def _clearances(record: RunRecord, vehicle: VehicleParams) -> Tuple[np.ndarray, 
 
 def scan_to_command_latency(record: RunRecord) -> np.ndarray:
     """For each perceived obstacle set: from its scan's stamp to the first command sent after
-    the set arrived (seconds), in recorder receive time. Needs the sim's or the driver's clock to match the recorder's."""
+    the set arrived (seconds), in recorder receive time. Needs the sim's or the driver's clock to match the recorder's.
+    """
     if not len(record.obstacle_stamps) or not len(record.commands):
         return np.zeros(0)
     arrivals, scan_stamps = record.obstacle_stamps.T
@@ -231,7 +232,8 @@ def check_run(record: RunRecord, vehicle: VehicleParams, limits: CheckLimits = C
 
 def plot_run(record: RunRecord, vehicle: VehicleParams, out_dir: Path, limits: CheckLimits = CheckLimits()) -> List[Path]:
     """The paper's Fig. 4 (trajectory, obstacles, reference) and Fig. 5 (per-step computation
-    time against the 0.1 s line), as PNG."""
+    time against the 0.1 s line), as PNG.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -4,7 +4,8 @@ type's .msg text, then each dependency not yet written, depth first in sorted or
 LocalMessageDefinitionSource, so our schemas are byte-identical to `ros2 bag record`'s.
 
 Interface files are found under `<prefix>/share/<pkg>/` via ament_index_python; the PyPI
-wheels set no AMENT_PREFIX_PATH, so the running Python's prefix is searched as well."""
+wheels set no AMENT_PREFIX_PATH, so the running Python's prefix is searched as well.
+"""
 from __future__ import annotations
 
 import json
@@ -74,7 +75,8 @@ def _dependencies(text: str, package: str) -> Set[str]:
 
 def message_definition(type_name: str) -> str:
     """The concatenated `ros2msg` definition of a type. Raises DefinitionNotFound (naming the
-    missing type) or ValueError for a malformed name."""
+    missing type) or ValueError for a malformed name.
+    """
     cache: Dict[str, str] = {}
     seen: Set[str] = set()
 
@@ -99,7 +101,8 @@ def message_definition(type_name: str) -> str:
 
 def type_hash(type_name: str) -> str:
     """The RIHS01 type hash of a type (what a live publisher reports), from the .json file
-    rosidl installs next to its .msg; '' when it cannot be found."""
+    rosidl installs next to its .msg; '' when it cannot be found.
+    """
     package, namespace, name = split_type_name(type_name)
     share = package_share_directory(package)
     if share is None:

@@ -1,6 +1,7 @@
 """When to publish each message of a bag: the recorded pace scaled by a rate, from a start
 offset, optionally looping; and the bag time a replayed `/clock` shows. No rclpy here: the
-replay node hands in its publish functions, tests a fake clock."""
+replay node hands in its publish functions, tests a fake clock.
+"""
 from __future__ import annotations
 
 import time
@@ -42,7 +43,8 @@ class Due:
 
 def schedule(bag: Bag, options: PlaybackOptions) -> Iterator[Due]:
     """Messages with the time each is due. A message recorded earlier than the one before it
-    (clock jump, out-of-order chunks) is due at once rather than in the past."""
+    (clock jump, out-of-order chunks) is due at once rather than in the past.
+    """
     if bag.start_ns is None:
         return
     first_ns = bag.start_ns + int(options.start_offset_s * _NS)
@@ -61,7 +63,8 @@ def schedule(bag: Bag, options: PlaybackOptions) -> Iterator[Due]:
 
 class Player:
     """Publishes a bag's messages on time. `publish(message)` sends one; `publish_clock(ns)`,
-    if given, the bag time every clock period."""
+    if given, the bag time every clock period.
+    """
 
     def __init__(self, bag: Bag, options: PlaybackOptions,
                  publish: Callable[[RawMessage], None],

@@ -4,7 +4,8 @@ written it, and back out in the form Jazzy's rosbag2 writes (metadata version 9)
 Forms met in real bags: a YAML *string* holding a list (metadata.yaml up to version 8, and MCAP
 channel metadata always), a YAML *list* (metadata.yaml version 9), policies as integers (up to
 version 8) or as names (version 9), Foxy's 'infinite' durations that are really finite numbers,
-and an empty string when nothing was recorded. No rclpy here: replay converts to rclpy QoS."""
+and an empty string when nothing was recorded. No rclpy here: replay converts to rclpy QoS.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,7 +33,9 @@ _FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
 @dataclass(frozen=True)
 class RecordedQos:
     """One publisher's offered QoS as recorded. Durations in ns; INFINITE_NS = infinite,
-    0 = unspecified (the RMW default)."""
+    0 = unspecified (the RMW default).
+    """
+
     history: str = 'unknown'
     depth: int = 0
     reliability: str = 'reliable'
@@ -95,7 +98,8 @@ def _profile(item: Any) -> RecordedQos:
 
 def parse_offered_qos(value: Any) -> List[RecordedQos]:
     """Profiles from any recorded form (YAML string, list, None/''). Raises ValueError naming
-    what is wrong."""
+    what is wrong.
+    """
     if value is None:
         return []
     if isinstance(value, str):
@@ -142,7 +146,8 @@ def serialize_offered_qos(profiles: Sequence[RecordedQos]) -> str:
 def playback_qos(profiles: Sequence[RecordedQos]) -> RecordedQos:
     """The QoS to offer when replaying a topic, as rosbag2 chooses it: the recorded offer when
     all publishers agreed on the policies that decide matching, else the default (reliable,
-    volatile). History is ours to choose (the graph reports none), so it is left 'unknown'."""
+    volatile). History is ours to choose (the graph reports none), so it is left 'unknown'.
+    """
     if not profiles:
         return RecordedQos()
     first = profiles[0]

@@ -18,7 +18,8 @@ message that names the file and the problem — never a traceback for a bad inpu
   raw bytes are still available from `Bag.messages`).
 
 Messages come file by file (split order), chunk by chunk, in log-time order within a chunk —
-the order they were recorded in. No rclpy here except inside `read_messages`, which decodes."""
+the order they were recorded in. No rclpy here except inside `read_messages`, which decodes.
+"""
 from __future__ import annotations
 
 import importlib
@@ -218,7 +219,8 @@ class McapFile:
 
     def _walk(self, fh: BinaryIO, report: bool) -> Iterator[Tuple[str, Any]]:
         """Records in file order: ('schema'|'channel'|'message'|'footer', record). Stops at the
-        footer or at the first damaged record; skips corrupt chunks."""
+        footer or at the first damaged record; skips corrupt chunks.
+        """
         offset = len(MAGIC)
         end = self._data_end if not report else self.size
         while offset < end:
@@ -322,7 +324,8 @@ def _metadata_topics(metadata: Optional[dict]) -> Dict[str, dict]:
 
 class Bag:
     """A bag opened for reading. `topics`, `start_ns`, `end_ns`, `message_count` describe what
-    the files hold; `problems` lists what was wrong with them (also logged as warnings)."""
+    the files hold; `problems` lists what was wrong with them (also logged as warnings).
+    """
 
     def __init__(self, path: Path | str):
         self.path = Path(path)
@@ -480,7 +483,8 @@ class Bag:
     # -- reading ----------------------------------------------------------------------------
     def select(self, topics: Optional[Iterable[str]]) -> List[str]:
         """Bag topic names for requested names; 'scan' also finds '/scan' and back. Unknown
-        names raise BagError (listing what the bag has)."""
+        names raise BagError (listing what the bag has).
+        """
         if topics is None:
             return list(self.topics)
         chosen = []
@@ -556,7 +560,8 @@ def open_bag(path: Path | str) -> Bag:
 def read_messages(path: Path | str, topics: Optional[Iterable[str]] = None
                   ) -> Iterator[Tuple[str, str, int, Any]]:
     """Decoded messages of a bag: (topic, type name, log time ns, message), recording order.
-    Types without a Python package and undecodable messages are skipped with a warning."""
+    Types without a Python package and undecodable messages are skipped with a warning.
+    """
     yield from Bag(path).decoded(topics)
 
 

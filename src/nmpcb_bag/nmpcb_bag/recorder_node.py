@@ -7,7 +7,8 @@ Each subscription's QoS is adapted to the publishers it finds, as rosbag2 does: 
 any publisher is, transient-local only if all are. The chunk in progress is closed and
 metadata.yaml rewritten every `flush_period`, so a killed recorder loses at most that much.
 A write error (disk full, ...) stops recording: it is logged, reported on `diagnostics` with
-level ERROR, the subscriptions are dropped and the bag stays readable up to the last flush."""
+level ERROR, the subscriptions are dropped and the bag stays readable up to the last flush.
+"""
 from __future__ import annotations
 
 import re
@@ -61,7 +62,8 @@ def split_list(text: str) -> List[str]:
 
 def final_word(node: Node, text: str) -> None:
     """Log a node's last line. After Ctrl-C the context is already shut down and the ROS
-    logger cannot reach /rosout (it prints a complaint instead): then the console it is."""
+    logger cannot reach /rosout (it prints a complaint instead): then the console it is.
+    """
     if node.context.ok():
         node.get_logger().info(text)
     else:
@@ -78,7 +80,8 @@ def is_hidden(topic: str) -> bool:
 
 def recorded_qos(profile: QoSProfile) -> RecordedQos:
     """A publisher's offered QoS as the graph reports it (history UNKNOWN, depth 0: kept as
-    reported, not invented)."""
+    reported, not invented).
+    """
     def ns(duration) -> int:
         value = duration.nanoseconds
         return INFINITE_NS if value >= INFINITE_NS else value
@@ -206,7 +209,8 @@ class RecorderNode(Node):
 
     def _adapt(self, topic: str, offered: List[RecordedQos]) -> None:
         """A publisher that joined later may not match the subscription we have (best-effort
-        offer to a reliable request, volatile to transient-local): subscribe again, relaxed."""
+        offer to a reliable request, volatile to transient-local): subscribe again, relaxed.
+        """
         recording = self._recordings[topic]
         wanted = request_qos(offered, self.params.subscription_depth)
         relaxed = (wanted.reliability == ReliabilityPolicy.BEST_EFFORT

@@ -8,7 +8,8 @@ applies to the replay publishers. Playing a real LiDAR recording into the percep
 
     nmpcb replay ../shared/data/real_lidar/fr079_sick_first2000.mcap   # /scan + /odom
 
-Ends when the bag does (unless `loop`), or on Ctrl-C."""
+Ends when the bag does (unless `loop`), or on Ctrl-C.
+"""
 from __future__ import annotations
 
 import sys
@@ -54,7 +55,8 @@ PARAMETERS = (('', ReplayParams),)
 def publisher_qos(recorded: RecordedQos, depth: int) -> QoSProfile:
     """An rclpy QoS offering what was recorded. Finite timing policies are kept (a subscriber
     asking for a deadline only matches an offer at least as strict); liveliness stays
-    automatic, since nothing asserts it by hand here."""
+    automatic, since nothing asserts it by hand here.
+    """
     qos = QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.BEST_EFFORT if recorded.reliability == 'best_effort'

@@ -9,7 +9,8 @@ Crash safety: `flush()` (the recorder calls it every flush period) closes the ch
 built, hands everything to the OS and rewrites metadata.yaml atomically. A process killed at
 any moment therefore leaves every message up to the last flush in complete chunks and a
 metadata.yaml no older than that; only the footer and summary are missing, and
-`reader.py` reads such a file record by record. No rclpy here."""
+`reader.py` reads such a file record by record. No rclpy here.
+"""
 from __future__ import annotations
 
 import errno
@@ -130,7 +131,8 @@ class BagWriter:
 
     def add_topic(self, spec: TopicSpec) -> None:
         """Register a topic (schema + channel) before its first message; re-adding the same
-        name is a no-op."""
+        name is a no-op.
+        """
         self._check_open()
         if spec.name in self._topics:
             return
@@ -177,7 +179,8 @@ class BagWriter:
 
     def close(self) -> None:
         """Finish the file (footer, summary) and write the final metadata.yaml. Idempotent.
-        After a write error the files are closed as they are (readable up to the last flush)."""
+        After a write error the files are closed as they are (readable up to the last flush).
+        """
         if self._closed:
             return
         self._closed = True
@@ -242,7 +245,8 @@ class BagWriter:
 
     def write_metadata(self) -> None:
         """Rewrite metadata.yaml atomically (write a temporary file, then rename), so a crash
-        leaves either the previous or the new one, never half of one."""
+        leaves either the previous or the new one, never half of one.
+        """
         text = yaml.dump({'rosbag2_bagfile_information': self.bag_metadata()}, Dumper=_YAML_DUMPER,
                          sort_keys=False, default_flow_style=False)
         target = self.folder / 'metadata.yaml'

@@ -65,7 +65,8 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
 
 def own_section(config: Path, node_name: str) -> Dict[str, object]:
     """The parameters under the node's own name in a config file. rcl matches such a section
-    only for a node without a namespace, so a namespaced node is given it explicitly."""
+    only for a node without a namespace, so a namespaced node is given it explicitly.
+    """
     sections = yaml.safe_load(config.read_text()) or {}
     for key in (node_name, '/' + node_name):
         if key in sections:

@@ -6,7 +6,8 @@
 
 
 Both are resumable: `dataset` skips shards already on disk (a larger --train adds shards),
-`train` continues from the run folder's last checkpoint."""
+`train` continues from the run folder's last checkpoint.
+"""
 from __future__ import annotations
 
 import argparse

@@ -51,7 +51,8 @@ def resident_mb(pid: int) -> Optional[float]:
 
 class StatusMonitor:
     """Follows the sim's `sim/status` and the controller's diagnostics from inside the
-    launcher process."""
+    launcher process.
+    """
 
     def __init__(self, domain_id: int):
         self.context = rclpy.Context()

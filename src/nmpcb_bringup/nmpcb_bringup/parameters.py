@@ -1,6 +1,7 @@
 """`nmpcb params CONFIG`: every parameter of every node of the graph with its value in the
 config, its unit and meaning, from the nodes' own parameter dataclasses (each node module's
-PARAMETERS, what the node declares), and every key of the config that no node has."""
+PARAMETERS, what the node declares), and every key of the config that no node has.
+"""
 from __future__ import annotations
 
 import importlib
@@ -37,7 +38,8 @@ class ParameterRow:
 
 def config_rows(config: Path, nodes: Optional[List[str]] = None) -> tuple:
     """(rows, unknown): every parameter of the chosen nodes (default: all, and the '/**' section
-    once) with its value in the config, and the config keys no node declares, as 'section: key'."""
+    once) with its value in the config, and the config keys no node declares, as 'section: key'.
+    """
     sections: Dict[str, dict] = {name: (body or {}).get('ros__parameters') or {}
                                  for name, body in (yaml.safe_load(Path(config).read_text()) or {}).items()}
     shared = sections.get(SHARED_SECTION, {})

@@ -1,5 +1,6 @@
 """The parameter files under config/ (one YAML per car and world, every node's section in it):
-finding one by name, and reading a parameter dataclass from a node's section."""
+finding one by name, and reading a parameter dataclass from a node's section.
+"""
 from __future__ import annotations
 
 from dataclasses import fields
@@ -14,7 +15,8 @@ CONFIG_PACKAGE = 'nmpcb_bringup'
 
 def config_path(name_or_path: str) -> Path:
     """A config by name (`sim_paper`, `robot_small`) from nmpcb_bringup's config/, or a path to
-    a YAML file."""
+    a YAML file.
+    """
     path = Path(name_or_path)
     if path.suffix in ('.yaml', '.yml'):
         if not path.is_file():
@@ -36,7 +38,8 @@ def node_section(config_file: Path, node: str) -> dict:
 
 def config_params(config_file: Path, cls, node: str = '/**', prefix: str = ''):
     """`cls` (a parameter dataclass) from one node's section of a parameter file: the keys
-    `prefix + field`, defaults for the rest; so that in-process runs use the config's values."""
+    `prefix + field`, defaults for the rest; so that in-process runs use the config's values.
+    """
     section = node_section(config_file, node)
     values = {}
     for f in fields(cls):

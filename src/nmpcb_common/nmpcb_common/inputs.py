@@ -1,5 +1,6 @@
 """What the planner and controller nodes work from: odometry, obstacles and the goal, kept up to
-date by their subscriptions, with every unusable message counted."""
+date by their subscriptions, with every unusable message counted.
+"""
 from __future__ import annotations
 
 import math
@@ -20,7 +21,8 @@ class PlanningInputs:
     the latest finite odometry state [x, y, v, theta] of base_link in odom with its receive
     time, the latest obstacle set (polygons and their stable ids), and the goal [x, y, theta].
     A message that cannot be used changes nothing and is counted on `diagnostics`
-    (`odom_rejected`, `obstacles_rejected`, `goal_rejected`; a goal's reason is logged too)."""
+    (`odom_rejected`, `obstacles_rejected`, `goal_rejected`; a goal's reason is logged too).
+    """
 
     def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str, max_speed: float = math.inf,
                  jump_tolerance: float = math.inf):
@@ -43,7 +45,8 @@ class PlanningInputs:
     def subscribe(self, goal: bool, on_obstacles: Optional[Callable[[], None]] = None) -> None:
         """odom and obstacles; goal_pose too when `goal` (transient-local, to get a latched goal
         such as the sim's, and volatile, since a transient-local reader does not match a volatile
-        writer such as RViz's goal tool). `on_obstacles` runs after each new obstacle set."""
+        writer such as RViz's goal tool). `on_obstacles` runs after each new obstacle set.
+        """
         self._after_obstacles = on_obstacles
         self._node.create_subscription(Odometry, 'odom', self.on_odom, RELIABLE_QOS)
         self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS)

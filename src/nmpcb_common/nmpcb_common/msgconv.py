@@ -50,7 +50,8 @@ def polygons_to_markers(polygons: Sequence[Tuple[int, object]], stamp: Time, fra
                         line_width: float = 0.05) -> MarkerArray:
     """The atomic obstacle set of the topic contract: DELETEALL, then one closed LINE_STRIP each.
     A polygon is anything with counter-clockwise `.vertices` (n, 2), so perception need not
-    build a ConvexPolygon per obstacle just to publish it."""
+    build a ConvexPolygon per obstacle just to publish it.
+    """
     clear = Marker(action=Marker.DELETEALL, ns=OBSTACLE_NAMESPACE)
     clear.header.stamp = stamp
     clear.header.frame_id = frame_id
@@ -70,7 +71,8 @@ def polygons_to_markers(polygons: Sequence[Tuple[int, object]], stamp: Time, fra
 
 def markers_to_polygons(msg: MarkerArray) -> Tuple[List[Tuple[int, ConvexPolygon]], int]:
     """Polygons of an obstacle MarkerArray, and the number of markers rejected as malformed
-    (non-finite, fewer than 3 distinct points, not convex)."""
+    (non-finite, fewer than 3 distinct points, not convex).
+    """
     polygons: List[Tuple[int, ConvexPolygon]] = []
     rejected = 0
     for m in msg.markers:
@@ -112,7 +114,8 @@ def path_to_plan(msg: Path) -> Optional[Plan]:
 
 def scan_from_msg(msg) -> LaserScanData:
     """The core's scan of a sensor_msgs/LaserScan (or a message decoded from a bag that has its
-    fields)."""
+    fields).
+    """
     return LaserScanData(stamp=stamp_to_seconds(msg.header.stamp), frame_id=msg.header.frame_id,
                          angle_min=msg.angle_min, angle_increment=msg.angle_increment,
                          range_min=msg.range_min, range_max=msg.range_max,

@@ -1,7 +1,8 @@
 """What every nmpcb node shares: parameters declared from dataclasses, the QoS of the topic
 contract, diagnostics with counters, and the body of a clean `main()`.
 
-Node modules import this; the pure cores never do."""
+Node modules import this; the pure cores never do.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -45,7 +46,8 @@ Parameters = Sequence[Tuple[str, type]]
 def declare_dataclass(node: Node, cls: Type[T], prefix: str = '') -> T:
     """Declare one ROS parameter per dataclass field (`prefix` + field name, default and
     description from the field's param(...)) and return the dataclass filled with the values
-    the node was given."""
+    the node was given.
+    """
     values = {}
     for f in dataclasses.fields(cls):
         if not f.init:
@@ -68,7 +70,8 @@ def declare_dataclass(node: Node, cls: Type[T], prefix: str = '') -> T:
 
 def declare_parameters(node: Node, parameters: Parameters) -> list:
     """Declare every parameter set of a node (its module's PARAMETERS), warn about parameters it
-    was given but does not have, and return the filled dataclasses in order."""
+    was given but does not have, and return the filled dataclasses in order.
+    """
     values = [declare_dataclass(node, cls, prefix) for prefix, cls in parameters]
     report_unknown_parameters(node)
     return values
@@ -80,7 +83,8 @@ SHARED_PREFIXES = ('vehicle.',)
 def report_unknown_parameters(node: Node) -> list:
     """Warn about parameters the node was given but never declared (typos in the YAML).
     The graph-wide `/**` block (vehicle.*) reaches every node; a node that models no car
-    ignores it, a node that does reports typos in it too."""
+    ignores it, a node that does reports typos in it too.
+    """
     declared = set(node._parameters)
     given = set(getattr(node, '_parameter_overrides', {}))
 
@@ -137,7 +141,8 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
 
     SIGINT and SIGTERM only set a flag that the spin loop checks between callbacks, and the
     node is destroyed before the context shuts down: rclpy's own handlers shut the context
-    down under a running callback, which then fails in take/publish like a crash."""
+    down under a running callback, which then fails in take/publish like a crash.
+    """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

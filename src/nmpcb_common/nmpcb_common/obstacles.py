@@ -16,7 +16,8 @@ from nmpcb_common.geometry import Circle, ConvexPolygon
 class PackedPolygons:
     """Convex polygons packed edge by edge (and padded to one vertex count, the last vertex and
     facet repeated), so that the signed distances of many points to all of them, and the contact
-    tests of many rectangles, take a handful of numpy calls (these run every control step)."""
+    tests of many rectangles, take a handful of numpy calls (these run every control step).
+    """
 
     def __init__(self, polygons: Sequence[ConvexPolygon]):
         self.polygons = list(polygons)
@@ -40,7 +41,8 @@ class PackedPolygons:
     def touches(self, corners: np.ndarray, subset: np.ndarray, margin: float) -> np.ndarray:
         """(len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon:
         separating-axis test on the polygon's normals and the rectangle's two axes. A gap along an
-        axis is at most the true distance, so `False` proves the margin is kept."""
+        axis is at most the true distance, so `False` proves the margin is kept.
+        """
         A, b, V = self._pA[subset], self._pb[subset], self._pv[subset]
         P, F, T = len(A), A.shape[1], len(corners)
         # Plain matrix products (einsum is slow at these sizes).
@@ -71,7 +73,8 @@ class PackedPolygons:
 class ObstacleSet:
     """An obstacle set (ConvexPolygon / Circle with stable keys) as packed polygons, circles
     circumscribed by `circle_sides`-gons; built again only when the set changes (other keys,
-    or other objects under the same keys, as each new perception message brings)."""
+    or other objects under the same keys, as each new perception message brings).
+    """
 
     def __init__(self, circle_sides: int):
         self.circle_sides = circle_sides

@@ -33,7 +33,8 @@ class Plan:
     def of_timed_poses(cls, times, poses) -> Optional['Plan']:
         """The plan of poses stamped with times (as a nav_msgs/Path brings it): speeds from
         consecutive poses and stamps, signed by the heading (reverse negative), zero at the end.
-        None when it cannot be tracked: empty, non-finite, or times not increasing."""
+        None when it cannot be tracked: empty, non-finite, or times not increasing.
+        """
         times = np.asarray(times, dtype=float).reshape(-1)
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
         if not len(times) or len(times) != len(poses):
@@ -52,7 +53,8 @@ class Plan:
 
     def sample(self, now: float, steps: int, dt: float) -> np.ndarray:
         """The reference (steps+1, 4) [x, y, v, theta] at now + k dt: linear interpolation
-        (headings unwrapped); past the end, the last pose at zero speed."""
+        (headings unwrapped); past the end, the last pose at zero speed.
+        """
         t = now + dt * np.arange(steps + 1)
         if len(self.times) == 1:
             return np.tile([self.poses[0, 0], self.poses[0, 1], 0.0, self.poses[0, 2]], (steps + 1, 1))

@@ -7,7 +7,8 @@ import time
 
 def progress(done: int, total: int, started: float, note: str = '', width: int = 30) -> None:
     """Redraw one line: a bar, done/total, the time since `started` (time.monotonic()) and the
-    time left at the pace so far, then `note`."""
+    time left at the pace so far, then `note`.
+    """
     fraction = done / max(total, 1)
     elapsed = time.monotonic() - started
     eta = elapsed / fraction - elapsed if fraction > 0 else float('nan')

@@ -23,7 +23,8 @@ class DriveCommand:
 def to_drive(vehicle: VehicleParams, speed: float, yaw_rate: float,
              previous_steering: float = 0.0) -> DriveCommand:
     """The drive command for a cmd_vel: steering = atan(omega L / v) clipped to the steering
-    limit; at standstill the previous steering is held (no yaw rate can define it there)."""
+    limit; at standstill the previous steering is held (no yaw rate can define it there).
+    """
     return DriveCommand(speed, vehicle.steering_for(speed, yaw_rate, previous_steering))
 
 
@@ -37,7 +38,8 @@ class CommandWatchdog:
     speed (steering held) once no fresh command arrived within `timeout` seconds.
 
     Speeds beyond the car's limits are clipped to them and counted; non-finite commands are
-    rejected, so they count as no command and the watchdog stops the car."""
+    rejected, so they count as no command and the watchdog stops the car.
+    """
 
     def __init__(self, vehicle: VehicleParams, timeout: float):
         if not timeout > 0:

@@ -3,7 +3,8 @@ the F1TENTH/VESC kind, with the driver-side command watchdog.
 
 The command is republished at `publish_rate` so the driver always holds a fresh one, and becomes
 zero speed (steering held) when no cmd_vel arrived within `command_timeout`. Runs only where
-ackermann_msgs is installed (a full ROS install; not the PyPI wheels)."""
+ackermann_msgs is installed (a full ROS install; not the PyPI wheels).
+"""
 from __future__ import annotations
 
 import sys

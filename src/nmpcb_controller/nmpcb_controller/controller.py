@@ -10,7 +10,8 @@ followed by full braking with the steering held, checked to standstill against t
 footprint. That stop is kept; a failed, late, non-finite or unsafe solve makes the car follow it,
 after checking it again from the state the car is really in (else braking with a steering that
 the check finds clear). By induction the car always holds a checked way to stop, however many
-solves in a row are lost. Every fallback is counted by reason."""
+solves in a row are lost. Every fallback is counted by reason.
+"""
 from __future__ import annotations
 
 import math
@@ -67,7 +68,8 @@ def footprint_corners(vehicle: VehicleParams, states: np.ndarray) -> np.ndarray:
 def clear_of(vehicle: VehicleParams, states: np.ndarray, packed: 'PackedPolygons', subset: np.ndarray,
              margin: float = PLAN_CHECK_SLACK) -> bool:
     """Whether the true footprint at every state (T, >=4) keeps `margin` from every polygon of
-    `packed` indexed by `subset`."""
+    `packed` indexed by `subset`.
+    """
     if not len(states) or not len(subset):
         return True
     return not packed.touches(footprint_corners(vehicle, np.asarray(states)), subset, margin).any()
@@ -75,7 +77,8 @@ def clear_of(vehicle: VehicleParams, states: np.ndarray, packed: 'PackedPolygons
 
 def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray):
     """(x, y, theta) after signed travel s of the rear axle with the steering held: a circular
-    arc (a line for zero steering), in closed form."""
+    arc (a line for zero steering), in closed form.
+    """
     x, y, _, theta = (float(c) for c in state[:4])
     half = s * math.tan(steer) / wheelbase / 2               # half the heading change
     chord = s * np.sinc(half / np.pi)                        # 2 sin(half) / curvature, stable at 0
@@ -85,7 +88,8 @@ def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray)
 def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float) -> np.ndarray:
     """States (T, 4) of a stop at full braking with the steering held, from `state` (excluded) to
     standstill, every `spacing` metres of travel. Closed form: with the steering held the
-    bicycle's rear axle runs on a circle (a line for zero steering), whatever the speed."""
+    bicycle's rear axle runs on a circle (a line for zero steering), whatever the speed.
+    """
     v = float(state[2])
     distance = v * v / (2 * vehicle.max_accel)
     s = math.copysign(1.0, v) * np.linspace(0.0, distance, max(1, math.ceil(distance / spacing)) + 1)[1:]
@@ -102,7 +106,8 @@ def braking_input(vehicle: VehicleParams, speed: float, dt: float) -> float:
 def rollout(vehicle: VehicleParams, state: np.ndarray, inputs: np.ndarray, steps: int, steer_hold: float,
             dt: float) -> np.ndarray:
     """States (steps+1, 4) of the prediction model under `inputs` (a, delta), then braking with
-    `steer_hold` for the remaining steps."""
+    `steer_hold` for the remaining steps.
+    """
     states = np.empty((steps + 1, 4))
     states[0] = state[:4]
     for k in range(steps):
@@ -117,7 +122,8 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
                   commands: Sequence[Tuple[float, float, float]]) -> np.ndarray:
     """The state at `end` from one measured at `start`, driven by the commands in flight, each
     (time it took effect, speed, steer): the driver tracks the speed within the acceleration
-    limit and sets the steering (the contract of cmd_vel)."""
+    limit and sets the steering (the contract of cmd_vel).
+    """
     x, y, v, theta = (float(c) for c in state[:4])
     t = start
     while t < end - 1e-9:
@@ -138,7 +144,8 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
                       spacing: float) -> np.ndarray:
     """States (T, 4) of the car if the command (speed, steer) is the last it gets: it tracks the
     speed within the acceleration limit for `hold` seconds (the driver's watchdog), then brakes
-    fully with the steering held, to standstill."""
+    fully with the steering held, to standstill.
+    """
     v0 = float(state[2])
     accel = math.copysign(vehicle.max_accel, speed - v0)
     reached = min(hold, abs(speed - v0) / vehicle.max_accel)          # s until the speed is tracked
@@ -156,7 +163,8 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
 @dataclass(frozen=True)
 class CertifiedStop:
     """A way to standstill checked against the true footprint: from `start`, the plan's `inputs`
-    one per dt, then full braking with `steer_hold`."""
+    one per dt, then full braking with `steer_hold`.
+    """
 
     start: float
     inputs: np.ndarray        # (j, 2) [a, delta], j >= 1
@@ -167,7 +175,8 @@ class MpcController:
     """`step(state, reference, obstacles, now)` -> ControlOutput. state [x, y, v, theta] of the
     rear-axle centre, reference (N+1, 4) [x, y, v, theta] at now + k dt (see Plan.sample),
     obstacles a sequence of ConvexPolygon / Circle (ids: stable keys for them, so that their dual
-    variables carry over between steps; default: the objects' identities), now in seconds."""
+    variables carry over between steps; default: the objects' identities), now in seconds.
+    """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams):
         self.params = params
@@ -209,7 +218,8 @@ class MpcController:
         expected horizon; default: where the car is): when there are more obstacles in range
         than slots, the ones the plan drives towards enter the OCP, not the ones beside or
         behind the car (perception splits one object into several polygons, which would
-        otherwise fill the slots)."""
+        otherwise fill the slots).
+        """
         if not len(packed):
             return [], np.zeros(0, dtype=int)
         disc = packed.signed_distance(centres)                          # (n, D)
@@ -236,7 +246,8 @@ class MpcController:
              state_time: Optional[float] = None, deadline: Optional[float] = None) -> ControlOutput:
         """`now`: when the command takes effect (the reference starts there); `state_time`: when
         the state was measured (default `now`), the state is predicted to `now` over the commands
-        in flight; `deadline`: this step's solve budget in seconds (default params.deadline)."""
+        in flight; `deadline`: this step's solve budget in seconds (default params.deadline).
+        """
         p, veh = self.params, self.vehicle
         state = np.asarray(state, dtype=float).reshape(4)
         reference = np.asarray(reference, dtype=float).reshape(p.horizon + 1, 4)
@@ -312,7 +323,8 @@ class MpcController:
 
     def _guess(self, state, reference, now) -> np.ndarray:
         """States (N+1, 4) the solution is expected near: the previous plan moved on, else the
-        reference."""
+        reference.
+        """
         age = self._plan_age(now)
         if age is None or self.params.solver == 'ipopt_default':
             guess = reference.copy()
@@ -344,7 +356,8 @@ class MpcController:
     def _certify(self, sol: Solution, checked: np.ndarray, now: float) -> Optional[CertifiedStop]:
         """The longest certified stop the plan leaves: its first j inputs (the committed one and
         up to fallback_steps more), then full braking with the steering of the j-th, clear of
-        every obstacle to standstill. None: the plan leaves no way to stop."""
+        every obstacle to standstill. None: the plan leaves no way to stop.
+        """
         p = self.params
         for j in range(min(p.fallback_steps + 1, p.horizon), 0, -1):
             steer = float(sol.inputs[j - 1, 1])
@@ -371,7 +384,8 @@ class MpcController:
                   solve_time=0.0, iterations=0, obstacles=0) -> ControlOutput:
         """The certified stop from the state the car is in: the rest of its plan part if that
         still checks clear, else full braking with the steering held (counted `no_clear_stop`
-        when even that stop does not check clear). Once braking, the plan part is given up."""
+        when even that stop does not check clear). Once braking, the plan part is given up.
+        """
         p, veh = self.params, self.vehicle
         self.fallbacks[reason] += 1
         stop = self._stop if allow_plan else None

@@ -3,7 +3,8 @@
 A thin shell around `MpcController`: converts messages, declares parameters, runs the timer.
 It brakes (zero speed) while odometry is stale or no plan has come, and holds still at the goal.
 Each command is computed for the time it will take effect (timer + command_latency), from the
-odometry predicted over its age and the commands in flight."""
+odometry predicted over its age and the commands in flight.
+"""
 from __future__ import annotations
 
 import math

@@ -13,7 +13,8 @@ costs the solver as much as a real one. A slot holds the facets that face the pr
 leaving the others out enlarges the obstacle, so the dual bound stays a lower bound on the true
 distance (conservative), and it is exact while the nearest point lies on a kept facet.
 
-No ROS here."""
+No ROS here.
+"""
 from __future__ import annotations
 
 import hashlib
@@ -124,7 +125,8 @@ class MpcParams:
 def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
     """How far obstacles matter to the car now: what the horizon can reach at top speed, plus
     the braking distance (an obstacle must be seen before the car is committed to it), plus the
-    car's extent and margin."""
+    car's extent and margin.
+    """
     reach = vehicle.max_speed * params.horizon * params.dt
     return reach + vehicle.braking_distance + vehicle.footprint_radius + params.clearance_margin
 
@@ -137,7 +139,8 @@ def effective_inclusion_radius(params: MpcParams, vehicle: VehicleParams) -> flo
 class _Layout:
     """Where each named block of a flat vector lives: index arrays of shape (stages, ...) per
     name, so that a solution can be shifted by a stage and moved between slot assignments with
-    a few numpy takes."""
+    a few numpy takes.
+    """
 
     def __init__(self):
         self.size = 0
@@ -182,7 +185,8 @@ class MpcProblem:
     `solve(state, previous_input, reference, A, b, h, warm)`: state [x, y, v, theta], previous
     input [a, delta], reference (N+1, 4) of [x, y, v, theta], halfspaces A (K, S, 2), b (K, S)
     of the K slots, h (K, D) the exact distances at the current state (see `distances`), warm the
-    (w, lam_g, lam_x) of `warm_start`."""
+    (w, lam_g, lam_x) of `warm_start`.
+    """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams, slots: int):
         self.params = params
@@ -282,7 +286,8 @@ class MpcProblem:
     def _bind_buffers(self) -> None:
         """Bind the solver's inputs and outputs to numpy arrays once: a call through CasADi's
         buffer reads and writes them in place, where a keyword call converts eight arrays to DM
-        and back each time (0.3 ms of a 2.7 ms solve, measured)."""
+        and back each time (0.3 ms of a 2.7 ms solve, measured).
+        """
         self._buffer, self._run = self._solver.buffer()
         n_p = self._nlp['p'].numel()
         self._in = {'x0': np.zeros(self.layout.size), 'p': np.zeros(n_p), 'lbx': self.lbw, 'ubx': self.ubw,
@@ -324,7 +329,8 @@ class MpcProblem:
         """The NLP's functions compiled to a shared library (gcc -O2), cached on disk by a hash
         of the NLP itself (its expression graph, the solver and its structure, the CasADi
         version), so that a restart does not pay the compiler again and a changed problem
-        never runs an old library."""
+        never runs an old library.
+        """
         nlp = ca.Function('nlp', [self._nlp['x'], self._nlp['p']], [self._nlp['f'], self._nlp['g']])
         key = hashlib.sha1(repr((ca.__version__, plugin, self._structure, nlp.serialize())).encode()).hexdigest()[:16]
         directory = Path(self.params.codegen_dir or Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
@@ -355,7 +361,8 @@ class MpcProblem:
         primal and multipliers shifted one stage; slot s takes the old slot slot_source[s] and its
         facets facet_source[s] (-1: new). New slots start from feasible duals at the `guess`
         states (N+1, 4): weight 1 on the facet facing each point. Without: a cold start along the
-        guess, at the current speed."""
+        guess, at the current speed.
+        """
         lay, glay = self.layout.index, self.glayout.index
         w = np.zeros(self.layout.size)
         lam_g = np.zeros(len(self.lbg))

@@ -1,3 +1,4 @@
 """How nmpcb is measured and tested: the in-process closed loop (`closed_loop`), the benchmarks
 (`bench.*`), the expert's training data (`expert`, `dataset`), recorded LiDAR for tests and
-figures (`recorded`, `perception_figures`) and the integration-test harness (`testing`)."""
+figures (`recorded`, `perception_figures`) and the integration-test harness (`testing`).
+"""

@@ -9,7 +9,8 @@ true state and the scenario's true obstacles (as in the paper's simulation) or, 
 A loaded computer, made deterministic: `command_delay` seconds pass between the state's
 measurement and the command taking effect (the car drives on under the previous command
 meanwhile, as with a node's odometry age and compute time), and on the steps `deadline_trips`
-names the solve misses its deadline (its result is not used), whatever the wall clock says."""
+names the solve misses its deadline (its result is not used), whatever the wall clock says.
+"""
 from __future__ import annotations
 
 import time
@@ -35,7 +36,8 @@ Planner = Callable[[np.ndarray, np.ndarray, list, float], Plan]
 @dataclass
 class DubinsPlanner:
     """The obstacle-unaware baseline: the shortest Dubins path from the current pose to the goal,
-    at a cruise speed, slowing to a stop at the goal."""
+    at a cruise speed, slowing to a stop at the goal.
+    """
 
     vehicle: VehicleParams
     speed: float = 3.0            # cruise speed [m/s]
@@ -54,7 +56,8 @@ class DubinsPlanner:
 class SimulatedPerception:
     """The obstacles as the car perceives them: each control step, a scan of the simulated LiDAR
     at the car's true pose goes through the perception core (what the node graph does at the
-    scan rate). Call with the Simulator; returns (polygons, their stable ids)."""
+    scan rate). Call with the Simulator; returns (polygons, their stable ids).
+    """
 
     def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0):
         self.lidar = Lidar(lidar, np.random.default_rng(seed))
@@ -97,7 +100,8 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     """One run to its end. Planner and controller get the scenario's true obstacles, or with
     `perception` what it perceives each step. From step `commands_stop_at` on no command is
     sent (a crashed controller): the sim's watchdog brakes the car, and the run ends when it
-    stands still (outcome `running`) or at an end state."""
+    stands still (outcome `running`) or at an end state.
+    """
     if not 0.0 <= command_delay < controller.params.dt:
         raise ValueError('command_delay must lie in [0, dt)')
     sim = Simulator(scenario, vehicle, sim_params)

@@ -47,7 +47,8 @@ class ExpertParams:
     def scaled(self, scale: float, cruise_speed: float) -> 'ExpertParams':
         """The same expert for a world (and car) `scale` times the paper's, driving at
         `cruise_speed`: every length scaled, the speed floor and lateral acceleration with the
-        cruise speed (the same profile in the car's own terms)."""
+        cruise speed (the same profile in the car's own terms).
+        """
         speed_ratio = cruise_speed / self.cruise_speed
         s = self.search
         search = replace(s, resolution=s.resolution * scale, inflation=s.inflation * scale,
@@ -115,7 +116,8 @@ def track(scenario: Scenario, vehicle: VehicleParams, path: np.ndarray,
 def expert_trajectory(scenario: Scenario, vehicle: VehicleParams,
                       params: ExpertParams = ExpertParams()) -> ExpertResult:
     """The first kept run over the inflations (`inflation`, then `retry_inflations`): a path
-    through a tight gap that the car's swinging front cannot make is retried with a wider berth."""
+    through a tight gap that the car's swinging front cannot make is retried with a wider berth.
+    """
     result = ExpertResult(None, 'no_path', float('nan'))
     search = params.search
     for inflation in (search.inflation, *params.retry_inflations):

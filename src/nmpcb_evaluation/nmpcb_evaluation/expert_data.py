@@ -86,7 +86,8 @@ def _interrupt(signum, frame):
 
 def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
     """The shards not yet on disk, as (out, split, index, count, params), the splits
-    interleaved so that a run stopped early still has both."""
+    interleaved so that a run stopped early still has both.
+    """
     jobs = []
     for split in ('train', 'test'):
         total = getattr(params, split)
@@ -99,7 +100,8 @@ def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
 
 def generate(out: Path, params: DatasetParams = DatasetParams()) -> dict:
     """Make every missing shard, `workers` in parallel, with a progress line; Ctrl-C stops cleanly
-    (finished shards stay, a rerun continues)."""
+    (finished shards stay, a rerun continues).
+    """
     jobs = shard_jobs(out, params)
     summary = {'shards': len(jobs), 'kept': 0, 'attempted': 0, 'dropped': {}}
     if not jobs:

@@ -40,7 +40,8 @@ def _test_domain() -> int:
 
 def default_qos(topic: str) -> QoSProfile:
     """The QoS the topic contract gives each topic; latched topics deliver their last message
-    to a late subscriber."""
+    to a late subscriber.
+    """
     if topic in _SENSOR_TOPICS:
         return SENSOR_QOS
     return LATCHED_QOS if topic in _LATCHED_TOPICS else RELIABLE_QOS
@@ -117,7 +118,8 @@ class Graph:
                  since: Optional[float] = None):
         """The first message matching predicate received after `since` (a time.monotonic()
         value; default: now, so earlier messages never match by accident).
-        Fails with AssertionError on timeout or if a node process died."""
+        Fails with AssertionError on timeout or if a node process died.
+        """
         since = time.monotonic() if since is None else since
         inbox = self.subscribe(topic, msg_type, qos)
         deadline = time.monotonic() + timeout

@@ -40,7 +40,8 @@ KEEP, SEEN, FREE = 0, 1, 2
 
 class TrackedPolygon:
     """One obstacle polygon in odom (vertices counter-clockwise), its stable id, and the newest
-    time one of its returns was seen. `.polygon` is the shared ConvexPolygon (A, b, distances)."""
+    time one of its returns was seen. `.polygon` is the shared ConvexPolygon (A, b, distances).
+    """
 
     __slots__ = ('id', 'vertices', 'last_seen', '__dict__')
 
@@ -73,7 +74,8 @@ class Obstacles:
 @dataclass
 class _Tracks:
     """The remembered state, in odom: returns grouped by obstacle (ordered along its line), and
-    each obstacle's id and polygon."""
+    each obstacle's id and polygon.
+    """
 
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     stamp: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -133,7 +135,8 @@ def group_bearing_span(points: np.ndarray, owner: np.ndarray, count: int) -> Tup
 
 def classify_points(points: np.ndarray, view: ScanView, reobserve: float) -> Tuple[np.ndarray, np.ndarray]:
     """What the scan says about each remembered return (laser frame): KEEP, SEEN or FREE, and for
-    SEEN ones the piece of the new return on the same surface (-1 otherwise)."""
+    SEEN ones the piece of the new return on the same surface (-1 otherwise).
+    """
     status = np.full(len(points), KEEP)
     rho = np.hypot(*points.T)
     bearing = np.arctan2(points[:, 1], points[:, 0])
@@ -173,7 +176,8 @@ def classify_points(points: np.ndarray, view: ScanView, reobserve: float) -> Tup
 def crosses_free_space(h: np.ndarray, vertices: Ragged, view: ScanView) -> np.ndarray:
     """For each polygon (laser frame; size 0: none, never crossing), whether a beam of the scan
     passes through it before its return (for a no-return beam: within range_max), or the sensor
-    sits inside it."""
+    sits inside it.
+    """
     crossed = np.zeros(len(vertices), dtype=bool)
     real = np.flatnonzero(vertices.size > 0)
     if not len(real):
@@ -222,7 +226,8 @@ class ObstacleMemory:
 
         A return that its group's polygon would leave far away (see `stray`) and that has a
         source id (>= 0 in `source`) gets a polygon of its own, appended after the groups'; the
-        ids of those returns are `Shapes.lone`."""
+        ids of those returns are `Shapes.lone`.
+        """
         if count == 0:
             return Shapes(np.zeros((0, HALFPLANES, 3)), Ragged.empty(), np.zeros(0),
                           np.zeros(0, dtype=int), np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
@@ -251,7 +256,8 @@ class ObstacleMemory:
     @staticmethod
     def _lone_returns(points: np.ndarray, stray: np.ndarray, source: Optional[np.ndarray]):
         """Source ids and points of the stray returns that get a polygon of their own, one each
-        (a return shared by two pieces may be stray in both)."""
+        (a return shared by two pieces may be stray in both).
+        """
         if source is None:
             return np.zeros(0, dtype=int), np.zeros((0, 2))
         candidates = np.flatnonzero(stray & (source >= 0))
@@ -261,7 +267,8 @@ class ObstacleMemory:
     def update(self, points: np.ndarray, owner: np.ndarray, count: int, view: ScanView,
                laser: np.ndarray, robot_xy: np.ndarray, stamp: float) -> Obstacles:
         """Fold this scan's straight pieces (returns in the laser frame, grouped by piece in beam
-        order) into the memory, and return every obstacle polygon."""
+        order) into the memory, and return every obstacle polygon.
+        """
         tracks = self._tracks
         rotation = _rotation(laser[2])
         local = (tracks.points - laser[:2]) @ rotation
@@ -364,7 +371,8 @@ class ObstacleMemory:
 
     def _inherited_ids(self, track_ids, vote_track, vote_piece, votes, count) -> np.ndarray:
         """Each new piece's id: that of the remembered track it saw most of, most votes first,
-        each track passing its id to one piece; new ids for the rest."""
+        each track passing its id to one piece; new ids for the rest.
+        """
         piece_id = np.full(count, -1)
         has_heir = set()
         for k in np.argsort(-votes, kind='stable').tolist():
@@ -389,7 +397,8 @@ class ObstacleMemory:
     @staticmethod
     def _choose_joins(join_piece, join_run, join_ok, count, run_count):
         """Each piece and each run joins at most once: the closest pairs first (they come sorted).
-        Returns, per piece, its join's index (-1: none), and per run whether it joined."""
+        Returns, per piece, its join's index (-1: none), and per run whether it joined.
+        """
         joined_piece = np.full(count, -1)
         joined_run = np.zeros(run_count, dtype=bool)
         for c in np.flatnonzero(join_ok).tolist():
@@ -402,7 +411,8 @@ class ObstacleMemory:
     def _join_candidates(points, p_start, p_size, run_points, r_start, r_size, run_track,
                          vote_track, vote_piece, view: ScanView) -> Tuple[np.ndarray, np.ndarray]:
         """(run, piece) pairs worth joining, closest first: the piece saw part of the run's
-        track, and an end of one lies within a neighbour gap of an end of the other."""
+        track, and an end of one lies within a neighbour gap of an end of the other.
+        """
         none = np.zeros(0, dtype=int)
         if not len(vote_track) or not len(r_start):
             return none, none

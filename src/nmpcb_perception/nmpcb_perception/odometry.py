@@ -38,7 +38,8 @@ class PoseBuffer:
 
     def add(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
         """Buffer one pose; returns why it was refused, or None. Time going back by more than the
-        buffer (a bag restarted, a sim reset) starts the buffer afresh."""
+        buffer (a bag restarted, a sim reset) starts the buffer afresh.
+        """
         if not all(math.isfinite(v) for v in (stamp, x, y, yaw)):
             return ODOM_NON_FINITE
         if self._samples and stamp <= self._samples[-1][0]:

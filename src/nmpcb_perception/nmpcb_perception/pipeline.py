@@ -58,7 +58,8 @@ class ScanToPolygons:
 
     def process(self, scan: LaserScanData) -> ScanResult:
         """The obstacle polygons after this scan (the scan's own, and those remembered), or the
-        reason the scan was refused."""
+        reason the scan was refused.
+        """
         p = self.params
         problem = scan_problem(scan, p.laser_frame)
         if problem is not None:

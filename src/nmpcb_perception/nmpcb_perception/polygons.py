@@ -28,7 +28,8 @@ _DUPLICATE = 1e-7   # m; vertices closer than this are one
 
 class Ragged:
     """The vertices of many polygons in one array: polygon k is flat[start[k]:start[k] + size[k]]
-    (size 0: no polygon)."""
+    (size 0: no polygon).
+    """
 
     def __init__(self, flat: np.ndarray, size: np.ndarray):
         self.flat = flat
@@ -103,7 +104,8 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
 def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Sutherland-Hodgman: clip convex polygons (K, N, 2), padded by repeating vertices, to
     a . y <= b. Returns the clipped polygons (K, 2N, 2), padded the same way, and whether any
-    part of each was left."""
+    part of each was left.
+    """
     side = poly[..., 0] * halfplane[:, None, 0] + poly[..., 1] * halfplane[:, None, 1] - halfplane[:, None, 2]
     inside = side <= 0
     nxt_side = np.roll(side, -1, axis=1)
@@ -130,7 +132,8 @@ def _distinct(poly: np.ndarray, alive: np.ndarray) -> np.ndarray:
 
 def ray_entry(h: np.ndarray, directions: np.ndarray, shrink: float = 0.0) -> np.ndarray:
     """Distance from the origin along each unit direction (M, 2) at which it enters polygon
-    h (M, 6, 3) shrunk by `shrink` (inf where it misses; 0 where the origin is inside)."""
+    h (M, 6, 3) shrunk by `shrink` (inf where it misses; 0 where the origin is inside).
+    """
     a_d = h[..., 0] * directions[:, None, 0] + h[..., 1] * directions[:, None, 1]
     b = h[..., 2] - shrink
     with np.errstate(divide='ignore', invalid='ignore'):

@@ -30,7 +30,8 @@ def cluster_starts(points: np.ndarray, ranges: np.ndarray, bearings: np.ndarray,
                    apart: np.ndarray, floor: float, min_incidence: float) -> np.ndarray:
     """Index of the first return of each object. points (N, 2) in the laser frame, in beam
     order; apart (N-1,) marks neighbour pairs that no surface may join whatever their gap (a
-    beam between them saw through, or too many beams between them gave nothing)."""
+    beam between them saw through, or too many beams between them gave nothing).
+    """
     if len(points) == 0:
         return np.zeros(0, dtype=int)
     gaps = np.hypot(*np.diff(points, axis=0).T)
@@ -61,7 +62,8 @@ class LineFit(NamedTuple):
 
 def line_fit(points: np.ndarray, owner: np.ndarray, count: int) -> LineFit:
     """Least-squares line of each group of points (groups contiguous and sorted by owner).
-    A lone point (or coincident points) gets the radial direction as its normal."""
+    A lone point (or coincident points) gets the radial direction as its normal.
+    """
     sizes = np.bincount(owner, minlength=count)
     starts = np.cumsum(sizes) - sizes
     mean = np.add.reduceat(points, starts, axis=0) / sizes[:, None]
@@ -93,7 +95,8 @@ class _Chain:
 
     def spread(self, first: np.ndarray, last: np.ndarray):
         """Width across its least-squares line of each range first..last (inclusive), with the
-        gathered indices and their range."""
+        gathered indices and their range.
+        """
         count = last - first + 1
         m = (self.prefix[last + 1] - self.prefix[first]) / count[:, None]
         cxx, cxy, cyy = m[:, 2] - m[:, 0] ** 2, m[:, 3] - m[:, 0] * m[:, 1], m[:, 4] - m[:, 1] ** 2
@@ -107,7 +110,8 @@ class _Chain:
 
 def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tuple[np.ndarray, np.ndarray]:
     """Straight pieces (first, last inclusive indices into points) of the chains that begin at
-    `starts`. Neighbouring pieces share their end return, so a corner belongs to both sides."""
+    `starts`. Neighbouring pieces share their end return, so a corner belongs to both sides.
+    """
     n = len(points)
     if n == 0:
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)

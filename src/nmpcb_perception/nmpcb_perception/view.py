@@ -1,6 +1,7 @@
 """One scan's returns and straight pieces, laid out for lookups by bearing.
 
-Everything is in the laser frame of that scan (sensor at the origin)."""
+Everything is in the laser frame of that scan (sensor at the origin).
+"""
 from __future__ import annotations
 
 import math

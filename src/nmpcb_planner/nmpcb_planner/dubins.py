@@ -2,7 +2,8 @@
 Shkel & Lumelsky 2001), and its time parametrisation at a reference speed.
 
 Pure numpy. A path is three segments, each a left turn (L), a straight (S) or a right turn (R),
-of one of the six words LSL, RSR, LSR, RSL, RLR, LRL. Poses are [x, y, theta]."""
+of one of the six words LSL, RSR, LSR, RSL, RLR, LRL. Poses are [x, y, theta].
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,7 +21,8 @@ def _mod2pi(angle: float) -> float:
 
 def _word_lengths(word: str, alpha: float, beta: float, d: float) -> Optional[Tuple[float, float, float]]:
     """Normalised segment lengths (t, p, q) of one word in the frame where the start lies at the
-    origin, the goal at (d, 0) and the turning radius is 1; None where the word does not exist."""
+    origin, the goal at (d, 0) and the turning radius is 1; None where the word does not exist.
+    """
     sa, sb, ca, cb = np.sin(alpha), np.sin(beta), np.cos(alpha), np.cos(beta)
     c_ab = np.cos(alpha - beta)
     if word == 'LSL':
@@ -79,7 +81,8 @@ class DubinsPath:
 
     def sample(self, step: float) -> Tuple[np.ndarray, np.ndarray]:
         """Poses (M, 3) every `step` metres of arc length, the end pose included exactly, and
-        their arc lengths s (M,)."""
+        their arc lengths s (M,).
+        """
         if not step > 0:
             raise ValueError(f'sampling step must be positive, got {step}')
         total = self.length
@@ -145,7 +148,8 @@ def turn_and_straight(start, point, radius: float) -> DubinsPath:
     """The shorter of the two paths of one turn and one straight from `start` to the position
     `point` (any final heading): the shortest path there when the point lies outside both
     turning circles (else a shorter one turns twice; the turning circles touch only at the
-    car, so one side always has a way)."""
+    car, so one side always has a way).
+    """
     start = np.asarray(start, dtype=float).reshape(3)
     x, y, theta = start
     best = None
@@ -172,7 +176,8 @@ def dubins_poses(start, goal, radius: float, step: float) -> Tuple[np.ndarray, n
 def time_parametrize(s: np.ndarray, speed: float, decel: float = 0.0,
                      t0: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
     """Times (M,) and speeds (M,) for poses at arc lengths s: cruise at `speed`, and where
-    `decel` > 0 slow down so as to stop at the path's end (v = sqrt(2 decel (s_end - s)))."""
+    `decel` > 0 slow down so as to stop at the path's end (v = sqrt(2 decel (s_end - s))).
+    """
     if not speed > 0:
         raise ValueError(f'reference speed must be positive, got {speed}')
     s = np.asarray(s, dtype=float)

@@ -64,7 +64,8 @@ def decode_target(current: np.ndarray, output: np.ndarray, params: EncodingParam
 def training_example(scenario: Scenario, trajectory: np.ndarray, turning_radius: float,
                      params: EncodingParams) -> Dict[str, np.ndarray]:
     """One instance as the network's inputs and labels (float32): reference (K, 4), grid
-    (cells, cells), goal (4,), path (T, 4) and targets (T, 4)."""
+    (cells, cells), goal (4,), path (T, 4) and targets (T, 4).
+    """
     start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
     frame = SceneFrame(start, goal, params.min_scene_length)
     radius = params.radius_factor * turning_radius

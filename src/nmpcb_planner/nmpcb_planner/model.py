@@ -85,7 +85,8 @@ class DecoderTick:
     step. A tick is two small matrix-vector products, for which torch's per-call overhead is
     most of the cost (measured: ~0.4 ms per tick in torch, ~0.07 ms here). The equations are
     torch.nn.LSTM's (gates i, f, g, o); `condition` folds in the inputs that stay the same
-    while the map and the goal do: Z and the goal."""
+    while the map and the goal do: Z and the goal.
+    """
 
     def __init__(self, model: nn.Module):
         lstm, head = model.decoder, model.head
@@ -113,7 +114,8 @@ class DecoderTick:
 
 def export_torchscript(model: NeuralDubinsModel, path: Optional[Path] = None) -> torch.jit.ScriptModule:
     """The network compiled to TorchScript (for the robot: no Python model code on the hot
-    path), in eval mode, optionally saved to `path` for `torch.jit.load`."""
+    path), in eval mode, optionally saved to `path` for `torch.jit.load`.
+    """
     scripted = torch.jit.script(model.eval())
     if path is not None:
         scripted.save(str(path))
@@ -148,7 +150,8 @@ def _encoding_from_dict(data: dict) -> EncodingParams:
 
 def load_checkpoint(path: Optional[Path] = None) -> Checkpoint:
     """A checkpoint file; a bare file name is one shipped in the package (models/), and None or
-    '' the one shipped for the paper's car."""
+    '' the one shipped for the paper's car.
+    """
     name = str(path) if path else SHIPPED_MODEL
     if Path(name).name == name and not Path(name).is_file():
         with importlib.resources.as_file(importlib.resources.files('nmpcb_planner') / 'models' / name) as f:

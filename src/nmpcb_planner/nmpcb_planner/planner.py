@@ -78,7 +78,8 @@ class GoalRefused(ValueError):
 
 def obstacle_key(obstacles: Sequence[Obstacle]) -> bytes:
     """The obstacles' geometry as bytes: equal keys, equal obstacles (new objects included,
-    as each perception message brings), so work that depends on them alone can be reused."""
+    as each perception message brings), so work that depends on them alone can be reused.
+    """
     parts = []
     for o in obstacles:
         parts.append(o.vertices.tobytes() if isinstance(o, ConvexPolygon)
@@ -142,7 +143,8 @@ class NeuralDubinsPlanner:
 
     def forget_map(self) -> None:
         """Drop the cached grid and obstacle feature Z, so that the next step draws the grid
-        and runs the CNN again."""
+        and runs the CNN again.
+        """
         self._grid_bytes = b''
         self._obstacle_key = None
 
@@ -188,7 +190,8 @@ class NeuralDubinsPlanner:
 
     def _predict(self, pose: np.ndarray, obstacles, key: bytes) -> tuple:
         """The network's target [x, y, theta], the Dubins path to it and '' — or the reason
-        it is not usable. `key`: obstacle_key(obstacles)."""
+        it is not usable. `key`: obstacle_key(obstacles).
+        """
         enc = self.checkpoint.encoding
         current = self._frame.poses_to_features(pose)[0]
         if key != self._obstacle_key:     # the same obstacles draw the same grid
@@ -220,7 +223,8 @@ class NeuralDubinsPlanner:
 
     def _geometry(self, obstacles) -> tuple:
         """(obstacle_key, centres (n, 2), bounding radii (n,)) of the obstacles; the arrays are
-        kept while the key is the same."""
+        kept while the key is the same.
+        """
         key = obstacle_key(obstacles)
         if key != self._geometry_cache[0]:
             centres = np.array([o.centroid for o in obstacles], dtype=float).reshape(-1, 2)
@@ -231,7 +235,8 @@ class NeuralDubinsPlanner:
     def _footprint_clearance(self, pose: np.ndarray, obstacles, margin: float) -> float:
         """Clearance of the footprint at `pose`, exact for obstacles within `margin` of it
         (a bounding-circle test around the footprint's centre skips the rest; inf when none is
-        that near)."""
+        that near).
+        """
         v = self.vehicle
         offset = v.length / 2 - v.rear_overhang
         x, y = float(pose[0]) + offset * np.cos(pose[2]), float(pose[1]) + offset * np.sin(pose[2])
@@ -243,7 +248,8 @@ class NeuralDubinsPlanner:
     def _loop_free_path(self, pose: np.ndarray, target: np.ndarray):
         """The Dubins path to the target — or, when that loops (longer than max_detour times
         the straight distance), to the target's position at the heading of the straight line
-        to it — with the target it ends at; (None, None) when both loop."""
+        to it — with the target it ends at; (None, None) when both loop.
+        """
         distance = float(np.hypot(*(target[:2] - pose[:2])))
         limit = self.params.max_detour * max(distance, self.radius)
         bearing = float(np.arctan2(target[1] - pose[1], target[0] - pose[0]))
@@ -255,7 +261,8 @@ class NeuralDubinsPlanner:
 
     def _usable(self, pose, target, obstacles):
         """(path, target) to a previous target while it lies ahead, clear and reachable without
-        a loop; else (None, None)."""
+        a loop; else (None, None).
+        """
         if np.dot(target[:2] - pose[:2], [np.cos(pose[2]), np.sin(pose[2])]) <= 0:
             return None, None
         if self._footprint_clearance(target, obstacles, self.params.target_clearance) < self.params.target_clearance:
@@ -266,7 +273,8 @@ class NeuralDubinsPlanner:
 
     def _to(self, pose, target, t, source, stop=False, fallback='') -> PlannerResult:
         """The plan to `target`; at its heading where that needs no loop, else at the heading
-        of the straight line to it (the goal counts as reached by position alone)."""
+        of the straight line to it (the goal counts as reached by position alone).
+        """
         path, reachable = self._loop_free_path(pose, target)
         if path is None:
             path, reachable = shortest_path(pose, target, self.radius), np.asarray(target, dtype=float)

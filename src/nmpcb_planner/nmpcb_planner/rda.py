@@ -20,12 +20,13 @@ zeta <- zeta + H. A few iterations run per planning step, warm
 started from the previous step. See docs/rda.md for the choices made where the paper leaves
 room, and why.
 
-Pure numpy + CasADi; no ROS."""
+Pure numpy + CasADi; no ROS.
+"""
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Dict, List, Optional, Sequence
 
 import casadi as ca
@@ -175,7 +176,8 @@ class _Pack:
 
 def _point_segment_gaps(points, starts, ends):
     """Vectors from the closest point of each segment to each point: points (T, P, 2), segments
-    (T, E, 2) each -> (T, P, E, 2)."""
+    (T, E, 2) each -> (T, P, E, 2).
+    """
     edge = ends - starts
     rel = points[:, :, None, :] - starts[:, None, :, :]
     t = np.clip(np.einsum('tpek,tek->tpe', rel, edge) / np.einsum('tek,tek->te', edge, edge)[:, None, :], 0.0, 1.0)
@@ -184,7 +186,8 @@ def _point_segment_gaps(points, starts, ends):
 
 def _best_separating_direction(corners, vertices):
     """Per step, the unit direction n (from the obstacle towards the car) that maximises
-    min_car n.v - max_obstacle n.u: corners (T, 4, 2) of the car, vertices (V, 2) of the obstacle."""
+    min_car n.v - max_obstacle n.u: corners (T, 4, 2) of the car, vertices (V, 2) of the obstacle.
+    """
     T = len(corners)
     obstacle = np.broadcast_to(vertices, (T,) + vertices.shape)
     # Closest-point candidates: car corners against obstacle edges, obstacle vertices against car edges.
@@ -207,7 +210,8 @@ def _best_separating_direction(corners, vertices):
 class RdaPlanner:
     """`plan(state, goal, obstacles, now, ids=None) -> RdaResult`. state [x, y, v, theta] of the
     rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon / Circle, now in seconds, ids
-    stable keys of the obstacles (their duals carry over between calls; default: identities)."""
+    stable keys of the obstacles (their duals carry over between calls; default: identities).
+    """
 
     def __init__(self, params: RdaParams, vehicle: VehicleParams):
         self.params = params
@@ -254,7 +258,8 @@ class RdaPlanner:
         over states, inputs, d and sigma >= [y - I]_+, subject to the linearised dynamics.
 
         lambda enters I and H only through A^T lambda (the separating normal n) and b^T lambda,
-        and mu through G^T mu and g^T mu, so those are the parameters: any polygon fits a slot."""
+        and mu through G^T mu and g^T mu, so those are the parameters: any polygon fits a slot.
+        """
         p, veh, N, M = self.params, self.vehicle, self.N, self.M
         P = self.ppack = _Pack()
         for name, shape in (('x0', (NS,)), ('u_prev', (NU,)), ('nom_x', (N + 1, NS)), ('nom_u', (N, NU)),
@@ -329,7 +334,8 @@ class RdaPlanner:
 
     def _in_range(self, state, obstacles, ids) -> List[tuple]:
         """(distance, key, polygon) of the nearest obstacles within the inclusion radius of the
-        car's true rectangle, nearest first, at most max_obstacles."""
+        car's true rectangle, nearest first, at most max_obstacles.
+        """
         footprint = self.vehicle.footprint(state[0], state[1], state[3])
         reach = self.inclusion_radius
         packed = self._obstacles.update(obstacles, ids)
@@ -348,7 +354,8 @@ class RdaPlanner:
     def _update_global_path(self, state, goal, obstacles, now) -> None:
         """With reference 'global': the A* path from the car to the goal around all obstacles in
         view (the expert's search), searched again every global_replan_period and on a new
-        goal. None when no search finds one; the Dubins curve then stands in."""
+        goal. None when no search finds one; the Dubins curve then stands in.
+        """
         p = self.params
         if p.reference != 'global':
             return
@@ -377,7 +384,8 @@ class RdaPlanner:
         """The path with its last stretch (up to global_approach long) replaced by a turn and a
         straight into the goal, from its farthest point whence that stays `inflation` clear of
         the obstacles and is no detour: the smoothed grid path may end in a corner tighter than
-        the car can turn, and the car would then pass the goal aside."""
+        the car can turn, and the car would then pass the goal aside.
+        """
         p = self.params
         radius = p.radius_factor * self.vehicle.min_turning_radius
         step = np.diff(path, axis=0)
@@ -397,7 +405,8 @@ class RdaPlanner:
 
     def _reference_path(self, pose, goal, t0) -> Plan:
         """The plan from `pose` on to the goal: along the global path from its point nearest the
-        pose (headings its tangents), else along the Dubins curve."""
+        pose (headings its tangents), else along the Dubins curve.
+        """
         p = self.params
         if self._global_path is None:
             path = shortest_path(pose, goal, p.radius_factor * self.vehicle.min_turning_radius)
@@ -414,7 +423,8 @@ class RdaPlanner:
 
     def _reference(self, state, goal, now) -> np.ndarray:
         """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the
-        goal; headings unwrapped near the car's own, so the cost sees the short way round."""
+        goal; headings unwrapped near the car's own, so the cost sees the short way round.
+        """
         ref = self._reference_path([state[0], state[1], state[3]], goal, now).sample(now, self.N, self.params.dt)
         ref[:, 3] = state[3] + np.unwrap(wrap_angle(ref[:, 3] - state[3]))
         return ref
@@ -498,7 +508,8 @@ class RdaPlanner:
 
     def _nominal(self, state, ref, now):
         """Where the dynamics are linearised: the previous solution moved on to now (its last
-        input held), else a roll-out of the reference speeds with zero steering."""
+        input held), else a roll-out of the reference speeds with zero steering.
+        """
         p, N, veh = self.params, self.N, self.vehicle
         age = int(round((now - self._last_time) / p.dt)) if self._nominal_states is not None else -1
         if 0 <= age < N:
@@ -529,7 +540,8 @@ class RdaPlanner:
         the bound's exact first-order change, which the trajectory step puts into I), G^T mu =
         -R^T n, and whether the rotation coupling H = 0 binds (coupled): only where the
         polygons are nearer than coupling_range. Farther away the dual has room to follow any
-        rotation, and holding it fixed would only damp the car's turning."""
+        rotation, and holding it fixed would only damp the car's turning.
+        """
         M, N = self.M, self.N
         normal = np.zeros((M, N, 2))
         offset = np.zeros((M, N))
@@ -586,7 +598,8 @@ class RdaPlanner:
     @staticmethod
     def _constraints(X, d, duals, X_dual):
         """I (M, N) and H (M, N, 2) at the trajectory X with the duals of the obstacle step
-        (taken at X_dual)."""
+        (taken at X_dual).
+        """
         pos, theta = X[1:, :2], X[1:, 3]
         n = duals['normal']
         I = (np.einsum('mtk,tk->mt', n, pos) - duals['offset'] - duals['support']
@@ -616,7 +629,8 @@ class RdaPlanner:
 
     def _failed(self, state, now, reason, start) -> RdaResult:
         """The last good plan (its times are absolute, so a controller reads it shifted to now);
-        with none, a plan that holds the current pose: stop."""
+        with none, a plan that holds the current pose: stop.
+        """
         elapsed = time.perf_counter() - start
         last = self._last_good
         if last is not None:
@@ -632,7 +646,8 @@ class RdaPlanner:
 
 class ClosedLoopRda:
     """The planner interface of nmpcb_evaluation.closed_loop: `(state, goal, obstacles, t)` -> a
-    Plan. Counts the solve statuses for the benchmarks."""
+    Plan. Counts the solve statuses for the benchmarks.
+    """
 
     def __init__(self, vehicle: VehicleParams, params: RdaParams = RdaParams()):
         self.planner = RdaPlanner(params, vehicle)

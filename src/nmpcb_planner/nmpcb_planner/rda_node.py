@@ -2,7 +2,8 @@
 
 A thin shell around `RdaPlanner`. A failed solve never stops the node: the last good plan is
 published again (its stamps are absolute times, so a controller reads it moved on to now), and
-with none yet a plan that holds the car where it is; every failure is counted on diagnostics."""
+with none yet a plan that holds the car where it is; every failure is counted on diagnostics.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -43,7 +43,8 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
     """A* from the start pose [x, y, theta] to the goal position over bounds [x_min, y_min,
     x_max, y_max] on the clearance-weighted grid; world points (K, 2) or None. The two circles
     of `turn_radius` tangent to the start heading are blocked too: the car cannot reach their
-    insides going forward, so the path leaves the start the way it can."""
+    insides going forward, so the path leaves the start the way it can.
+    """
     x0, y0, x1, y1 = bounds
     res = params.resolution
     xs = np.arange(x0 + res / 2, x1, res)

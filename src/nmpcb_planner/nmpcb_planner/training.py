@@ -44,7 +44,8 @@ class TrainParams:
 
 class Examples:
     """A split as padded tensors: reference (N, K, 4), grid (N, C, C), goal (N, 4),
-    path and targets (N, T, 4), mask (N, T), length (N,), scene length D (N,) in metres."""
+    path and targets (N, T, 4), mask (N, T), length (N,), scene length D (N,) in metres.
+    """
 
     def __init__(self, items: List[dict], lengths_m: List[float]):
         t_max = max(len(item['path']) for item in items)
@@ -85,7 +86,8 @@ def load_examples(data: Path, split: str, params: TrainParams) -> Examples:
 
 def perturb(batch: Dict[str, torch.Tensor], params: TrainParams, generator: torch.Generator) -> Dict[str, torch.Tensor]:
     """The batch with a smooth random offset on the path the decoder reads; the labels are
-    re-expressed from the offset pose (positions) and kept (headings)."""
+    re-expressed from the offset pose (positions) and kept (headings).
+    """
     path = batch['path']
     b, t, _ = path.shape
     white = torch.randn(b, t, 3, generator=generator)
@@ -114,7 +116,8 @@ def masked_mse(prediction: torch.Tensor, targets: torch.Tensor, mask: torch.Tens
 
 def evaluate(model: NeuralDubinsModel, examples: Examples, params: TrainParams) -> Dict[str, float]:
     """Test loss, mean target position error in metres (at each instance's own scale) and mean
-    heading error in degrees, over every tick."""
+    heading error in degrees, over every tick.
+    """
     model.eval()
     total, weight, position, heading = 0.0, 0, 0.0, 0.0
     with torch.no_grad():

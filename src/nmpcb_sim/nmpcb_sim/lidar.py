@@ -82,7 +82,8 @@ def cast_rays(origin: np.ndarray, first_angle: float, increment: float, beams: i
               obstacles: Sequence[Obstacle], max_range: float = np.inf) -> np.ndarray:
     """Distance from origin to the first obstacle hit along each of `beams` evenly spaced
     bearings (inf: none). Each obstacle is only tested against the beams inside its angular
-    span, and obstacles beyond max_range not at all: a 720-beam scan stays under a millisecond."""
+    span, and obstacles beyond max_range not at all: a 720-beam scan stays under a millisecond.
+    """
     hits = np.full(beams, np.inf)
     for obstacle in obstacles:
         offset = obstacle.centroid - origin

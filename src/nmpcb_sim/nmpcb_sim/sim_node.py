@@ -188,7 +188,8 @@ class AckermannSim(Node):
 
     def _publish_goal(self, scenario) -> None:
         """The scenario's goal on goal_pose: in simulation the sim is the user. Latched, and
-        repeated with the status, so that volatile subscribers (RViz-style) get it too."""
+        repeated with the status, so that volatile subscribers (RViz-style) get it too.
+        """
         goal = PoseStamped()
         goal.header.stamp = self._stamp()
         goal.header.frame_id = self.p.odom_frame

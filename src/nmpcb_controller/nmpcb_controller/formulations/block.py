@@ -5,7 +5,8 @@ The OCP builder (nmpcb_controller.ocp) owns the states, inputs, dynamics, costs 
 omega (one per slot and step, with the cost p_omega (omega - 1)^2 of eq. 26c); a block adds, for
 each step k = 1..N_CBF and each of the K obstacle slots (S halfspaces A y <= b each), its own
 decision variables and constraints, and says how it measures the distances h at the current
-state that the DCBF decays from."""
+state that the DCBF decays from.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,7 +27,8 @@ NewVariable = Callable[..., ca.SX]
 @dataclass(frozen=True)
 class Cover:
     """Points along the car's axis (offsets from the rear axle) and the disc radius around each
-    that together cover the true rectangle; the OCP keeps each disc the margin off obstacles."""
+    that together cover the true rectangle; the OCP keeps each disc the margin off obstacles.
+    """
 
     offsets: np.ndarray
     radius: float
@@ -51,13 +53,15 @@ def point_on_axis(X, offset: float):
 
 def facing_facets(points: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The facet (index) each point (T, 2) lies farthest outside of: weight 1 on it alone is a
-    feasible dual of the point's distance to the polygon."""
+    feasible dual of the point's distance to the polygon.
+    """
     return np.argmax(points @ A.T - b, axis=1)
 
 
 class ObstacleBlock:
     """One formulation's obstacle constraints. `columns` distances per obstacle (one per disc,
-    or one for the whole rectangle), each kept `margins[j]` off the obstacle."""
+    or one for the whole rectangle), each kept `margins[j]` off the obstacle.
+    """
 
     columns: int
     margins: np.ndarray
@@ -69,16 +73,19 @@ class ObstacleBlock:
               var: NewVariable) -> Tuple[int, List[Constraint]]:
         """The block's variables (how many new entries, made with `var`) and constraints at step k,
         for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S), h (K columns) are the
-        OCP's parameters, omega (K) the relaxation of each slot, Xk and Xprev the stage states."""
+        OCP's parameters, omega (K) the relaxation of each slot, Xk and Xprev the stage states.
+        """
         raise NotImplementedError
 
     def distances(self, state: np.ndarray, polygons: Sequence[ConvexPolygon], disc: np.ndarray) -> np.ndarray:
         """h (len(polygons), columns): the exact distances at `state` the DCBF decays from; `disc`
-        (len(polygons), discs) are the cover discs' centre distances, already measured."""
+        (len(polygons), discs) are the cover discs' centre distances, already measured.
+        """
         return disc.reshape(-1, self.columns)
 
     def initial_duals(self, w: np.ndarray, index: dict, stages: dict, slot: int, states: np.ndarray,
                       A: np.ndarray, b: np.ndarray) -> None:
         """Set feasible starting values of the block's variables of a new slot in w, given the
         layout (`index[name]` (stages, K, ...) into w, `stages[name]` their steps), the expected
-        states (N+1, 4) and the slot's halfspaces A (S, 2), b (S)."""
+        states (N+1, 4) and the slot's halfspaces A (S, 2), b (S).
+        """

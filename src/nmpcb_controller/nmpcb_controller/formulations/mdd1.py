@@ -5,7 +5,8 @@ distance:
     (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j),  ||A^T lam|| <= 1,  lam >= 0,
 
 the rolled-out eq. (24) with the plain distance on both sides, m_j = disc radius + clearance
-margin. One dual vector per obstacle and step, shared by the discs."""
+margin. One dual vector per obstacle and step, shared by the discs.
+"""
 from __future__ import annotations
 
 import casadi as ca

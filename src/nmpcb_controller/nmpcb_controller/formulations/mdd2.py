@@ -4,7 +4,8 @@ against convex polygons through the polytope-to-polytope dual:
     -g^T mu + (A t(x_k) - b)^T lam - m >= omega gamma^k (h_i - m),
     G^T mu + R(theta)^T A^T lam = 0,  ||A^T lam|| <= 1,  lam, mu >= 0,
 
-with m the clearance margin and h_i the rectangle's distance at the current state."""
+with m the clearance margin and h_i the rectangle's distance at the current state.
+"""
 from __future__ import annotations
 
 import casadi as ca

@@ -3,7 +3,8 @@
     h(x_k) - m >= omega gamma (h(x_{k-1}) - m)
 
 with h a smooth (log-sum-exp) maximum of the facet distances of each disc centre, m = disc radius
-+ clearance margin. It couples consecutive stages, so it runs with IPOPT."""
++ clearance margin. It couples consecutive stages, so it runs with IPOPT.
+"""
 from __future__ import annotations
 
 import casadi as ca

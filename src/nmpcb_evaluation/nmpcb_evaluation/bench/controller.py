@@ -8,7 +8,8 @@ thread per worker process; `ratio_to_ipopt_default` compares medians over the sa
 `--compare` is the side-by-side solver comparison of docs/controller.md: every configuration one
 after another in this one process on the same seeded square scenarios with the Neural Dubins
 reference (the paper's pairing), so that they all see the same machine load; run it pinned to one
-core: `OMP_NUM_THREADS=1 taskset -c 1 python -m nmpcb_evaluation.bench.controller --compare`."""
+core: `OMP_NUM_THREADS=1 taskset -c 1 python -m nmpcb_evaluation.bench.controller --compare`.
+"""
 from __future__ import annotations
 
 import argparse
@@ -67,7 +68,8 @@ def _closed_loop_job(job: Tuple[str, str, str, int]) -> dict:
 
 def _crowd(count: int) -> Scenario:
     """A straight drive past `count` small circles 1.5 m apart on alternating sides, 2.9 m clear
-    of the centreline: off the path, and all of them inside the inclusion radius mid-way."""
+    of the centreline: off the path, and all of them inside the inclusion radius mid-way.
+    """
     obstacles = [Circle([12.0 + 1.5 * i, 3.5 if i % 2 else -3.5], 0.6) for i in range(count)]
     return Scenario(name=f'crowd_{count}', start=np.array([0.0, 0.0, 0.0]),
                     goal=np.array([10.0 + 1.4 * count + 15.0, 0.0, 0.0]), obstacles=obstacles,
@@ -164,7 +166,8 @@ def _reference_planner(name: str, vehicle: VehicleParams):
 def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[List[str]] = None,
             command_delay: float = 0.0) -> List[dict]:
     """One row per configuration of COMPARE_CONFIGS: step-time statistics over all steps of
-    `seeds` square scenarios, outcomes, failures (steps whose solve was not used) by reason."""
+    `seeds` square scenarios, outcomes, failures (steps whose solve was not used) by reason.
+    """
     vehicle = VehicleParams()
     rows = []
     for label, formulation, solver, extra in COMPARE_CONFIGS:

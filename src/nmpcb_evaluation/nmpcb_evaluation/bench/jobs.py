@@ -45,7 +45,8 @@ def _journalled(journal: Optional[Path]) -> Dict[str, dict]:
 def run_jobs(jobs: Sequence[tuple], worker: Callable[[tuple], dict], label: str,
              processes: Optional[int] = None, journal: Optional[Path] = None) -> List[dict]:
     """The results of `worker(job)` for every job (in completion order), run in `processes`
-    workers (default: one per core), skipping and reusing the jobs `journal` already holds."""
+    workers (default: one per core), skipping and reusing the jobs `journal` already holds.
+    """
     journal = Path(journal) if journal else None
     done = _journalled(journal)
     results = [done[_key(j)] for j in jobs if _key(j) in done]

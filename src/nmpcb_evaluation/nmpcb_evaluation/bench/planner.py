@@ -5,7 +5,8 @@ Step time: rasterise + network + Dubins, one torch thread, over poses along a se
 start-goal line, the obstacles new objects every step (as from perception). Two rows: the map
 unchanged (the planner reuses the CNN's feature Z, as with static obstacles) and a new map
 every step (the CNN runs every step: the worst case). Closed loop: `closed_loop.run_closed_loop` with the scenario's true
-obstacles, the paper-scale car, MDD-I at its defaults."""
+obstacles, the paper-scale car, MDD-I at its defaults.
+"""
 from __future__ import annotations
 
 import argparse

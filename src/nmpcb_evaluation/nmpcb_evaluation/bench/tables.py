@@ -81,7 +81,8 @@ def make_planner(name: str, setup: Setup) -> Callable:
     """A reference planner for the closed loop, by its DESIGN.md name, set as the config sets
     its node; the obstacle-unaware Dubins baseline drives at the Neural Dubins planner's
     reference speed and radius, and 'rda_dubins' is RDA on that reference instead of its
-    global path."""
+    global path.
+    """
     vehicle, params = setup.vehicle, setup.planner
     if name == 'dubins':
         return DubinsPlanner(vehicle, speed=params.reference_speed, radius_factor=params.radius_factor,
@@ -107,7 +108,8 @@ _cache: Dict[tuple, tuple] = {}
 
 def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
     """One closed-loop run: (planner, controller, scenario kind, seed, perceived?, config,
-    world scale of the scenario generators)."""
+    world scale of the scenario generators).
+    """
     planner_name, formulation, kind, seed, perceived, config, scale = job
     setup = Setup.of(config)
     key = (planner_name, formulation, config)
@@ -151,7 +153,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
     """Rows per pair and scenario kind; with `perception` the obstacles reach planner and
     controller through simulated scans and the perception core instead of being known; the
     car and every node's settings from `config`, the scenarios generated at `scale`; `pairs`
-    as 'planner+controller' (default: all that exist, or the quick ones)."""
+    as 'planner+controller' (default: all that exist, or the quick ones).
+    """
     count = 3 if quick else scenarios
     chosen = [tuple(p.split('+')) for p in pairs] if pairs else (QUICK_PAIRS if quick else PAIRS)
     unknown = [p for p in chosen if p not in PAIRS]
