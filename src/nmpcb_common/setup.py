@@ -14,6 +14,7 @@ setup(
     zip_safe=False,
     maintainer='nmpcb developers',
     maintainer_email='nmpcb@example.com',
-    description='What every nmpcb package shares: geometry, the car, plans, scans, parameters, message conversion, node helpers',
+    description=('What every nmpcb package shares: geometry, the car, plans, scans, parameters, message conversion, '
+                 'node helpers'),
     license='Apache-2.0',
 )

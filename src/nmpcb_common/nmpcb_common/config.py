@@ -1,5 +1,7 @@
-"""The parameter files under config/ (one YAML per car and world, every node's section in it):
-finding one by name, and reading a parameter dataclass from a node's section.
+"""The parameter files under config/: finding one by name, and reading a node's section.
+
+There is one YAML per car and world, every node's section in it; a parameter dataclass is read
+from a node's section.
 """
 from __future__ import annotations
 
@@ -14,8 +16,9 @@ CONFIG_PACKAGE = 'nmpcb_bringup'
 
 
 def config_path(name_or_path: str) -> Path:
-    """A config by name (`sim_paper`, `robot_small`) from nmpcb_bringup's config/, or a path to
-    a YAML file.
+    """Return a config by name from nmpcb_bringup's config/, or a path to a YAML file.
+
+    A name is a file's stem there (`sim_paper`, `robot_small`).
     """
     path = Path(name_or_path)
     if path.suffix in ('.yaml', '.yml'):
@@ -31,14 +34,16 @@ def config_path(name_or_path: str) -> Path:
 
 
 def node_section(config_file: Path, node: str) -> dict:
-    """The `ros__parameters` of one node's section (or '/**') of a parameter file."""
+    """Return the `ros__parameters` of one node's section (or '/**') of a parameter file."""
     data = yaml.safe_load(Path(config_file).read_text()) or {}
     return (data.get(node) or {}).get('ros__parameters') or {}
 
 
 def config_params(config_file: Path, cls, node: str = '/**', prefix: str = ''):
-    """`cls` (a parameter dataclass) from one node's section of a parameter file: the keys
-    `prefix + field`, defaults for the rest; so that in-process runs use the config's values.
+    """Return `cls` (a parameter dataclass) from one node's section of a parameter file.
+
+    The keys are `prefix + field`, defaults for the rest; so that in-process runs use the
+    config's values.
     """
     section = node_section(config_file, node)
     values = {}

@@ -1,5 +1,6 @@
-"""What the planner and controller nodes work from: odometry, obstacles and the goal, kept up to
-date by their subscriptions, with every unusable message counted.
+"""What the planner and controller nodes work from: odometry, obstacles and the goal.
+
+They are kept up to date by the nodes' subscriptions, with every unusable message counted.
 """
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics
 
 
 class PlanningInputs:
-    """What the planner and controller nodes work from, kept up to date by their subscriptions:
-    the latest finite odometry state [x, y, v, theta] of base_link in odom with its receive
-    time, the latest obstacle set (polygons and their stable ids), and the goal [x, y, theta].
-    A message that cannot be used changes nothing and is counted on `diagnostics`
+    """What the planner and controller nodes work from, kept up to date by their subscriptions.
+
+    It holds the latest finite odometry state [x, y, v, theta] of base_link in odom with its
+    receive time, the latest obstacle set (polygons and their stable ids), and the goal
+    [x, y, theta]. A message that cannot be used changes nothing and is counted on `diagnostics`
     (`odom_rejected`, `obstacles_rejected`, `goal_rejected`; a goal's reason is logged too).
     """
 
@@ -43,9 +45,11 @@ class PlanningInputs:
         return self._node.get_clock().now().nanoseconds * 1e-9
 
     def subscribe(self, goal: bool, on_obstacles: Optional[Callable[[], None]] = None) -> None:
-        """odom and obstacles; goal_pose too when `goal` (transient-local, to get a latched goal
-        such as the sim's, and volatile, since a transient-local reader does not match a volatile
-        writer such as RViz's goal tool). `on_obstacles` runs after each new obstacle set.
+        """Subscribe to odom and obstacles, and to goal_pose too when `goal`.
+
+        goal_pose is subscribed transient-local, to get a latched goal such as the sim's, and
+        volatile, since a transient-local reader does not match a volatile writer such as RViz's
+        goal tool. `on_obstacles` runs after each new obstacle set.
         """
         self._after_obstacles = on_obstacles
         self._node.create_subscription(Odometry, 'odom', self.on_odom, RELIABLE_QOS)
@@ -87,7 +91,7 @@ class PlanningInputs:
         self.set_goal(np.array([p.x, p.y, quaternion_to_yaw(msg.pose.orientation)]), 'goal_pose')
 
     def set_goal(self, goal: np.ndarray, source: str) -> bool:
-        """True when `goal` is new and taken; a repeated goal (a driver may repeat it) is not new."""
+        """Return True when `goal` is new and taken; a repeated goal (a driver may repeat it) is not new."""
         goal = np.asarray(goal, dtype=float).reshape(-1)
         if goal.size != 3 or not np.all(np.isfinite(goal)):
             self._reject_goal(f'{source}: a goal is [x, y, theta], finite; got {goal.tolist()}')

@@ -31,7 +31,7 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 
 
 def odometry_state(msg) -> np.ndarray:
-    """The bicycle-model state [x, y, v, theta] of a nav_msgs/Odometry (twist in base_link)."""
+    """Return the bicycle-model state [x, y, v, theta] of a nav_msgs/Odometry (twist in base_link)."""
     pose = msg.pose.pose
     return np.array([pose.position.x, pose.position.y, msg.twist.twist.linear.x,
                      quaternion_to_yaw(pose.orientation)])
@@ -48,9 +48,11 @@ def seconds_to_stamp(seconds: float) -> Time:
 
 def polygons_to_markers(polygons: Sequence[Tuple[int, object]], stamp: Time, frame_id: str,
                         line_width: float = 0.05) -> MarkerArray:
-    """The atomic obstacle set of the topic contract: DELETEALL, then one closed LINE_STRIP each.
-    A polygon is anything with counter-clockwise `.vertices` (n, 2), so perception need not
-    build a ConvexPolygon per obstacle just to publish it.
+    """Return the atomic obstacle set of the topic contract.
+
+    That is DELETEALL, then one closed LINE_STRIP each. A polygon is anything with
+    counter-clockwise `.vertices` (n, 2), so perception need not build a ConvexPolygon per
+    obstacle just to publish it.
     """
     clear = Marker(action=Marker.DELETEALL, ns=OBSTACLE_NAMESPACE)
     clear.header.stamp = stamp
@@ -70,8 +72,10 @@ def polygons_to_markers(polygons: Sequence[Tuple[int, object]], stamp: Time, fra
 
 
 def markers_to_polygons(msg: MarkerArray) -> Tuple[List[Tuple[int, ConvexPolygon]], int]:
-    """Polygons of an obstacle MarkerArray, and the number of markers rejected as malformed
-    (non-finite, fewer than 3 distinct points, not convex).
+    """Return the polygons of an obstacle MarkerArray, and the number of markers rejected.
+
+    A marker is rejected as malformed when non-finite, with fewer than 3 distinct points, or
+    not convex.
     """
     polygons: List[Tuple[int, ConvexPolygon]] = []
     rejected = 0
@@ -106,15 +110,16 @@ def plan_to_path(plan: Plan, frame_id: str, stamp: Time) -> Path:
 
 
 def path_to_plan(msg: Path) -> Optional[Plan]:
-    """The plan a time-parametrised nav_msgs/Path carries; None when it cannot be tracked."""
+    """Return the plan a time-parametrised nav_msgs/Path carries; None when it cannot be tracked."""
     times = [stamp_to_seconds(p.header.stamp) for p in msg.poses]
     poses = [[p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)] for p in msg.poses]
     return Plan.of_timed_poses(times, poses)
 
 
 def scan_from_msg(msg) -> LaserScanData:
-    """The core's scan of a sensor_msgs/LaserScan (or a message decoded from a bag that has its
-    fields).
+    """Return the core's scan of a sensor_msgs/LaserScan.
+
+    A message decoded from a bag that has the LaserScan's fields does too.
     """
     return LaserScanData(stamp=stamp_to_seconds(msg.header.stamp), frame_id=msg.header.frame_id,
                          angle_min=msg.angle_min, angle_increment=msg.angle_increment,
@@ -124,7 +129,7 @@ def scan_from_msg(msg) -> LaserScanData:
 
 
 def scan_to_msg(scan: LaserScanData, scan_time: float) -> LaserScan:
-    """A sensor_msgs/LaserScan of the core's scan; `scan_time` [s] between two scans."""
+    """Return a sensor_msgs/LaserScan of the core's scan; `scan_time` [s] between two scans."""
     msg = LaserScan()
     msg.header.stamp = seconds_to_stamp(scan.stamp)
     msg.header.frame_id = scan.frame_id

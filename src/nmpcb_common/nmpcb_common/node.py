@@ -1,5 +1,7 @@
-"""What every nmpcb node shares: parameters declared from dataclasses, the QoS of the topic
-contract, diagnostics with counters, and the body of a clean `main()`.
+"""What every nmpcb node shares.
+
+Parameters declared from dataclasses, the QoS of the topic contract, diagnostics with
+counters, and the body of a clean `main()`.
 
 Node modules import this; the pure cores never do.
 """
@@ -44,9 +46,10 @@ Parameters = Sequence[Tuple[str, type]]
 
 
 def declare_dataclass(node: Node, cls: Type[T], prefix: str = '') -> T:
-    """Declare one ROS parameter per dataclass field (`prefix` + field name, default and
-    description from the field's param(...)) and return the dataclass filled with the values
-    the node was given.
+    """Declare one ROS parameter per dataclass field and return the filled dataclass.
+
+    Each parameter is `prefix` + the field name, with the default and description of the
+    field's param(...); the values are the ones the node was given.
     """
     values = {}
     for f in dataclasses.fields(cls):
@@ -69,8 +72,10 @@ def declare_dataclass(node: Node, cls: Type[T], prefix: str = '') -> T:
 
 
 def declare_parameters(node: Node, parameters: Parameters) -> list:
-    """Declare every parameter set of a node (its module's PARAMETERS), warn about parameters it
-    was given but does not have, and return the filled dataclasses in order.
+    """Declare every parameter set of a node and return the filled dataclasses in order.
+
+    The sets are its module's PARAMETERS; parameters it was given but does not have are warned
+    about.
     """
     values = [declare_dataclass(node, cls, prefix) for prefix, cls in parameters]
     report_unknown_parameters(node)
@@ -82,6 +87,7 @@ SHARED_PREFIXES = ('vehicle.',)
 
 def report_unknown_parameters(node: Node) -> list:
     """Warn about parameters the node was given but never declared (typos in the YAML).
+
     The graph-wide `/**` block (vehicle.*) reaches every node; a node that models no car
     ignores it, a node that does reports typos in it too.
     """
@@ -137,7 +143,7 @@ def _format(value: Any) -> str:
 
 
 def spin_node(factory: Callable[[], Node], args=None) -> None:
-    """The body of every node's main(): init, spin, clean shutdown on Ctrl-C or SIGTERM.
+    """Run the body of every node's main(): init, spin, clean shutdown on Ctrl-C or SIGTERM.
 
     SIGINT and SIGTERM only set a flag that the spin loop checks between callbacks, and the
     node is destroyed before the context shuts down: rclpy's own handlers shut the context

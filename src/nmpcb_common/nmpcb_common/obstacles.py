@@ -1,6 +1,7 @@
-"""Obstacle sets as planners and controllers use them: every obstacle as a convex polygon
-(circles circumscribed), packed so that distances and contact tests of many points and
-rectangles take a handful of numpy calls, rebuilt only when the set changes.
+"""Obstacle sets as planners and controllers use them, every obstacle a convex polygon.
+
+Circles are circumscribed, and the polygons packed so that distances and contact tests of
+many points and rectangles take a handful of numpy calls, rebuilt only when the set changes.
 
 Pure numpy; no ROS.
 """
@@ -14,9 +15,11 @@ from nmpcb_common.geometry import Circle, ConvexPolygon
 
 
 class PackedPolygons:
-    """Convex polygons packed edge by edge (and padded to one vertex count, the last vertex and
-    facet repeated), so that the signed distances of many points to all of them, and the contact
-    tests of many rectangles, take a handful of numpy calls (these run every control step).
+    """Convex polygons packed edge by edge, for vectorised distances and contact tests.
+
+    The polygons are padded to one vertex count, the last vertex and facet repeated, so that
+    the signed distances of many points to all of them, and the contact tests of many
+    rectangles, take a handful of numpy calls (these run every control step).
     """
 
     def __init__(self, polygons: Sequence[ConvexPolygon]):
@@ -39,9 +42,10 @@ class PackedPolygons:
         return len(self.polygons)
 
     def touches(self, corners: np.ndarray, subset: np.ndarray, margin: float) -> np.ndarray:
-        """(len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon:
-        separating-axis test on the polygon's normals and the rectangle's two axes. A gap along an
-        axis is at most the true distance, so `False` proves the margin is kept.
+        """Return (len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon.
+
+        Separating-axis test on the polygon's normals and the rectangle's two axes. A gap along
+        an axis is at most the true distance, so `False` proves the margin is kept.
         """
         A, b, V = self._pA[subset], self._pb[subset], self._pv[subset]
         P, F, T = len(A), A.shape[1], len(corners)
@@ -71,9 +75,11 @@ class PackedPolygons:
 
 
 class ObstacleSet:
-    """An obstacle set (ConvexPolygon / Circle with stable keys) as packed polygons, circles
-    circumscribed by `circle_sides`-gons; built again only when the set changes (other keys,
-    or other objects under the same keys, as each new perception message brings).
+    """An obstacle set (ConvexPolygon / Circle with stable keys) as packed polygons.
+
+    Circles are circumscribed by `circle_sides`-gons; the set is built again only when it
+    changes (other keys, or other objects under the same keys, as each new perception message
+    brings).
     """
 
     def __init__(self, circle_sides: int):

@@ -23,9 +23,11 @@ def _source_folder(package: str) -> Optional[Path]:
 
 
 def share_directory(package: str) -> Path:
-    """The package's share directory: its source folder when it runs from source, else the
-    one ament_index finds (the venv's own prefix counts when AMENT_PREFIX_PATH is unset, as
-    the PyPI wheels leave it). FileNotFoundError when neither exists.
+    """Return the package's share directory.
+
+    That is its source folder when it runs from source, else the one ament_index finds (the
+    venv's own prefix counts when AMENT_PREFIX_PATH is unset, as the PyPI wheels leave it).
+    FileNotFoundError when neither exists.
     """
     source = _source_folder(package)
     if source is not None:
@@ -40,8 +42,9 @@ def share_directory(package: str) -> Path:
 
 
 def source_checkout() -> Optional[Path]:
-    """The root of the nmpcb source checkout these packages run from (holding src/ and tests/),
-    or None in an install.
+    """Return the root of the nmpcb source checkout these packages run from, or None in an install.
+
+    The root holds src/ and tests/.
     """
     folder = _source_folder('nmpcb_common')
     root = folder.parent.parent if folder is not None else None

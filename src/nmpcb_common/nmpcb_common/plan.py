@@ -25,15 +25,17 @@ class Plan:
 
     @classmethod
     def of_states(cls, states: np.ndarray, t0: float, dt: float) -> 'Plan':
-        """The plan of states (M, 4) [x, y, v, theta] at t0 + k dt."""
+        """Return the plan of states (M, 4) [x, y, v, theta] at t0 + k dt."""
         states = np.asarray(states, dtype=float)
         return cls(t0 + dt * np.arange(len(states)), states[:, [0, 1, 3]], states[:, 2].copy())
 
     @classmethod
     def of_timed_poses(cls, times, poses) -> Optional['Plan']:
-        """The plan of poses stamped with times (as a nav_msgs/Path brings it): speeds from
-        consecutive poses and stamps, signed by the heading (reverse negative), zero at the end.
-        None when it cannot be tracked: empty, non-finite, or times not increasing.
+        """Return the plan of poses stamped with times, as a nav_msgs/Path brings it.
+
+        Speeds come from consecutive poses and stamps, signed by the heading (reverse
+        negative), zero at the end. None when it cannot be tracked: empty, non-finite, or
+        times not increasing.
         """
         times = np.asarray(times, dtype=float).reshape(-1)
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
@@ -52,8 +54,9 @@ class Plan:
         return self.poses[-1]
 
     def sample(self, now: float, steps: int, dt: float) -> np.ndarray:
-        """The reference (steps+1, 4) [x, y, v, theta] at now + k dt: linear interpolation
-        (headings unwrapped); past the end, the last pose at zero speed.
+        """Return the reference (steps+1, 4) [x, y, v, theta] at now + k dt.
+
+        Linear interpolation (headings unwrapped); past the end, the last pose at zero speed.
         """
         t = now + dt * np.arange(steps + 1)
         if len(self.times) == 1:

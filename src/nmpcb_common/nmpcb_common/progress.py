@@ -6,8 +6,9 @@ import time
 
 
 def progress(done: int, total: int, started: float, note: str = '', width: int = 30) -> None:
-    """Redraw one line: a bar, done/total, the time since `started` (time.monotonic()) and the
-    time left at the pace so far, then `note`.
+    """Redraw one line: a bar, done/total, the times elapsed and left, then `note`.
+
+    The time elapsed is since `started` (time.monotonic()), the time left at the pace so far.
     """
     fraction = done / max(total, 1)
     elapsed = time.monotonic() - started

@@ -119,7 +119,7 @@ def scenario_from_dict(data, source: str = '<scenario>') -> Scenario:
 
 
 def read_scenario(path: Path) -> Scenario:
-    """A scenario from a YAML file in the format above."""
+    """Read a scenario from a YAML file in the format above."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -129,7 +129,7 @@ def read_scenario(path: Path) -> Scenario:
 
 
 def parse_scenario(text: str, source: str) -> Scenario:
-    """A scenario from YAML text; `source` names it in error messages."""
+    """Parse a scenario from YAML text; `source` names it in error messages."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:

@@ -52,7 +52,7 @@ class VehicleParams:
         return float(np.hypot(max(front, self.rear_overhang), self.width / 2))
 
     def footprint(self, x: float, y: float, theta: float) -> ConvexPolygon:
-        """The car's true rectangle for a rear-axle pose."""
+        """Return the car's true rectangle for a rear-axle pose."""
         centre_offset = self.length / 2 - self.rear_overhang
         return ConvexPolygon.rectangle(x + centre_offset * np.cos(theta),
                                        y + centre_offset * np.sin(theta),
