@@ -133,8 +133,10 @@ def _clearances(record: RunRecord, vehicle: VehicleParams) -> Tuple[np.ndarray, 
 
 
 def scan_to_command_latency(record: RunRecord) -> np.ndarray:
-    """For each perceived obstacle set: from its scan's stamp to the first command sent after
-    the set arrived (seconds), in recorder receive time. Needs the sim's or the driver's clock to match the recorder's.
+    """For each perceived obstacle set, the time from its scan's stamp to the next command.
+
+    The time runs to the first command sent after the set arrived (seconds), in recorder
+    receive time. Needs the sim's or the driver's clock to match the recorder's.
     """
     if not len(record.obstacle_stamps) or not len(record.commands):
         return np.zeros(0)
@@ -230,9 +232,12 @@ def check_run(record: RunRecord, vehicle: VehicleParams, limits: CheckLimits = C
     return result
 
 
-def plot_run(record: RunRecord, vehicle: VehicleParams, out_dir: Path, limits: CheckLimits = CheckLimits()) -> List[Path]:
-    """The paper's Fig. 4 (trajectory, obstacles, reference) and Fig. 5 (per-step computation
-    time against the 0.1 s line), as PNG.
+def plot_run(record: RunRecord, vehicle: VehicleParams, out_dir: Path,
+             limits: CheckLimits = CheckLimits()) -> List[Path]:
+    """Plot the paper's Fig. 4 and Fig. 5 of a run, as PNG.
+
+    Fig. 4 is the trajectory, obstacles and reference; Fig. 5 the per-step computation time
+    against the 0.1 s line.
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -267,7 +272,8 @@ def plot_run(record: RunRecord, vehicle: VehicleParams, out_dir: Path, limits: C
     fig, ax = plt.subplots(figsize=(8, 3.5))
     if len(record.solve_times):
         ax.plot(record.solve_times[:, 0], record.solve_times[:, 1], lw=0.8, label='controller solve time')
-    ax.axhline(1.0 / limits.control_rate, color='red', ls='--', label=f'{1.0 / limits.control_rate:.1f} s (control period)')
+    ax.axhline(1.0 / limits.control_rate, color='red', ls='--',
+               label=f'{1.0 / limits.control_rate:.1f} s (control period)')
     ax.set_xlabel('time [s]')
     ax.set_ylabel('computation time [s]')
     ax.set_yscale('log')
@@ -301,7 +307,7 @@ def _json_default(value):
 
 
 def vehicle_from_config(config_file: Path) -> VehicleParams:
-    """The vehicle block (`/**: ros__parameters: vehicle.*`) of a parameter file."""
+    """Return the vehicle block (`/**: ros__parameters: vehicle.*`) of a parameter file."""
     from nmpcb_common.config import config_params
     return config_params(config_file, VehicleParams, '/**', 'vehicle.')
 

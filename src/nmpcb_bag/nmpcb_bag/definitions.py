@@ -1,6 +1,7 @@
-"""The full message definition rosbag2 stores in an MCAP schema (encoding `ros2msg`): the root
-type's .msg text, then each dependency not yet written, depth first in sorted order, as
-"\\n" + 80 '=' + "\\nMSG: pkg/Type\\n" + its text. The same walk as rosbag2_cpp's
+r"""The full message definition rosbag2 stores in an MCAP schema (encoding `ros2msg`).
+
+It is the root type's .msg text, then each dependency not yet written, depth first in sorted
+order, as "\n" + 80 '=' + "\nMSG: pkg/Type\n" + its text. The same walk as rosbag2_cpp's
 LocalMessageDefinitionSource, so our schemas are byte-identical to `ros2 bag record`'s.
 
 Interface files are found under `<prefix>/share/<pkg>/` via ament_index_python; the PyPI
@@ -74,8 +75,9 @@ def _dependencies(text: str, package: str) -> Set[str]:
 
 
 def message_definition(type_name: str) -> str:
-    """The concatenated `ros2msg` definition of a type. Raises DefinitionNotFound (naming the
-    missing type) or ValueError for a malformed name.
+    """Return the concatenated `ros2msg` definition of a type.
+
+    Raises DefinitionNotFound (naming the missing type) or ValueError for a malformed name.
     """
     cache: Dict[str, str] = {}
     seen: Set[str] = set()
@@ -100,8 +102,9 @@ def message_definition(type_name: str) -> str:
 
 
 def type_hash(type_name: str) -> str:
-    """The RIHS01 type hash of a type (what a live publisher reports), from the .json file
-    rosidl installs next to its .msg; '' when it cannot be found.
+    """Return the RIHS01 type hash of a type (what a live publisher reports).
+
+    It is read from the .json file rosidl installs next to its .msg; '' when it cannot be found.
     """
     package, namespace, name = split_type_name(type_name)
     share = package_share_directory(package)

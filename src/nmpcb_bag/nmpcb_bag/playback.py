@@ -1,6 +1,7 @@
-"""When to publish each message of a bag: the recorded pace scaled by a rate, from a start
-offset, optionally looping; and the bag time a replayed `/clock` shows. No rclpy here: the
-replay node hands in its publish functions, tests a fake clock.
+"""When to publish each message of a bag, and the bag time a replayed `/clock` shows.
+
+Messages keep the recorded pace scaled by a rate, from a start offset, optionally looping.
+No rclpy here: the replay node hands in its publish functions, tests a fake clock.
 """
 from __future__ import annotations
 
@@ -42,8 +43,10 @@ class Due:
 
 
 def schedule(bag: Bag, options: PlaybackOptions) -> Iterator[Due]:
-    """Messages with the time each is due. A message recorded earlier than the one before it
-    (clock jump, out-of-order chunks) is due at once rather than in the past.
+    """Messages with the time each is due.
+
+    A message recorded earlier than the one before it (clock jump, out-of-order chunks) is due
+    at once rather than in the past.
     """
     if bag.start_ns is None:
         return
@@ -62,8 +65,9 @@ def schedule(bag: Bag, options: PlaybackOptions) -> Iterator[Due]:
 
 
 class Player:
-    """Publishes a bag's messages on time. `publish(message)` sends one; `publish_clock(ns)`,
-    if given, the bag time every clock period.
+    """Publishes a bag's messages on time.
+
+    `publish(message)` sends one; `publish_clock(ns)`, if given, the bag time every clock period.
     """
 
     def __init__(self, bag: Bag, options: PlaybackOptions,

@@ -1,5 +1,7 @@
-"""The QoS a bag records for each topic (`offered_qos_profiles`), in every form rosbag2 has
-written it, and back out in the form Jazzy's rosbag2 writes (metadata version 9).
+"""The QoS a bag records for each topic (`offered_qos_profiles`), read and written.
+
+It is read in every form rosbag2 has written it, and written back out in the form Jazzy's
+rosbag2 writes (metadata version 9).
 
 Forms met in real bags: a YAML *string* holding a list (metadata.yaml up to version 8, and MCAP
 channel metadata always), a YAML *list* (metadata.yaml version 9), policies as integers (up to
@@ -32,8 +34,9 @@ _FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
 
 @dataclass(frozen=True)
 class RecordedQos:
-    """One publisher's offered QoS as recorded. Durations in ns; INFINITE_NS = infinite,
-    0 = unspecified (the RMW default).
+    """One publisher's offered QoS as recorded.
+
+    Durations in ns; INFINITE_NS = infinite, 0 = unspecified (the RMW default).
     """
 
     history: str = 'unknown'
@@ -97,8 +100,9 @@ def _profile(item: Any) -> RecordedQos:
 
 
 def parse_offered_qos(value: Any) -> List[RecordedQos]:
-    """Profiles from any recorded form (YAML string, list, None/''). Raises ValueError naming
-    what is wrong.
+    """Profiles from any recorded form (YAML string, list, None/'').
+
+    Raises ValueError naming what is wrong.
     """
     if value is None:
         return []
@@ -121,7 +125,7 @@ def _duration_dict(ns: int) -> Dict[str, int]:
 
 
 def qos_dicts(profiles: Sequence[RecordedQos]) -> List[Dict[str, Any]]:
-    """The version-9 list form, keys in rosbag2's order (metadata.yaml holds this)."""
+    """Return the version-9 list form, keys in rosbag2's order (metadata.yaml holds this)."""
     return [{
         'history': p.history,
         'depth': p.depth,
@@ -136,7 +140,7 @@ def qos_dicts(profiles: Sequence[RecordedQos]) -> List[Dict[str, Any]]:
 
 
 def serialize_offered_qos(profiles: Sequence[RecordedQos]) -> str:
-    """The YAML string form (MCAP channel metadata holds this)."""
+    """Return the YAML string form (MCAP channel metadata holds this)."""
     if not profiles:
         return ''
     return yaml.safe_dump(qos_dicts(profiles), sort_keys=False,
@@ -144,9 +148,11 @@ def serialize_offered_qos(profiles: Sequence[RecordedQos]) -> str:
 
 
 def playback_qos(profiles: Sequence[RecordedQos]) -> RecordedQos:
-    """The QoS to offer when replaying a topic, as rosbag2 chooses it: the recorded offer when
-    all publishers agreed on the policies that decide matching, else the default (reliable,
-    volatile). History is ours to choose (the graph reports none), so it is left 'unknown'.
+    """Return the QoS to offer when replaying a topic, as rosbag2 chooses it.
+
+    That is the recorded offer when all publishers agreed on the policies that decide
+    matching, else the default (reliable, volatile). History is ours to choose (the graph
+    reports none), so it is left 'unknown'.
     """
     if not profiles:
         return RecordedQos()

@@ -1,5 +1,7 @@
-"""Read MCAP bags: folders written by rosbag2 or by our recorder (metadata.yaml + `*.mcap`),
-folders without metadata.yaml, and lone `.mcap` files.
+"""Read MCAP bags, as folders or as lone `.mcap` files.
+
+Folders written by rosbag2 or by our recorder (metadata.yaml + `*.mcap`), folders without
+metadata.yaml, and lone `.mcap` files are all read.
 
 How damage is met (every case ends in `Bag.problems`, a logged warning, or a `BagError` with a
 message that names the file and the problem — never a traceback for a bad input):
@@ -218,8 +220,9 @@ class McapFile:
                           f'of {self.size}')
 
     def _walk(self, fh: BinaryIO, report: bool) -> Iterator[Tuple[str, Any]]:
-        """Records in file order: ('schema'|'channel'|'message'|'footer', record). Stops at the
-        footer or at the first damaged record; skips corrupt chunks.
+        """Yield the records in file order: ('schema'|'channel'|'message'|'footer', record).
+
+        Stops at the footer or at the first damaged record; skips corrupt chunks.
         """
         offset = len(MAGIC)
         end = self._data_end if not report else self.size
@@ -323,8 +326,10 @@ def _metadata_topics(metadata: Optional[dict]) -> Dict[str, dict]:
 
 
 class Bag:
-    """A bag opened for reading. `topics`, `start_ns`, `end_ns`, `message_count` describe what
-    the files hold; `problems` lists what was wrong with them (also logged as warnings).
+    """A bag opened for reading.
+
+    `topics`, `start_ns`, `end_ns`, `message_count` describe what the files hold; `problems`
+    lists what was wrong with them (also logged as warnings).
     """
 
     def __init__(self, path: Path | str):
@@ -482,8 +487,9 @@ class Bag:
 
     # -- reading ----------------------------------------------------------------------------
     def select(self, topics: Optional[Iterable[str]]) -> List[str]:
-        """Bag topic names for requested names; 'scan' also finds '/scan' and back. Unknown
-        names raise BagError (listing what the bag has).
+        """Bag topic names for requested names; 'scan' also finds '/scan' and back.
+
+        Unknown names raise BagError (listing what the bag has).
         """
         if topics is None:
             return list(self.topics)
@@ -540,7 +546,7 @@ class Bag:
 
 
 def message_class(type_name: str):
-    """The Python class of a ROS type ('pkg/msg/Type'), by importing `pkg.msg`."""
+    """Return the Python class of a ROS type ('pkg/msg/Type'), by importing `pkg.msg`."""
     try:
         package, namespace, name = split_type_name(type_name)
     except ValueError as err:
@@ -559,7 +565,8 @@ def open_bag(path: Path | str) -> Bag:
 
 def read_messages(path: Path | str, topics: Optional[Iterable[str]] = None
                   ) -> Iterator[Tuple[str, str, int, Any]]:
-    """Decoded messages of a bag: (topic, type name, log time ns, message), recording order.
+    """Return the decoded messages of a bag: (topic, type name, log time ns, message), recording order.
+
     Types without a Python package and undecodable messages are skipped with a warning.
     """
     yield from Bag(path).decoded(topics)

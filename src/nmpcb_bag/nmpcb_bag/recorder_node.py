@@ -1,5 +1,6 @@
-"""mcap_recorder: records topics of the running graph into an MCAP bag folder, as
-`ros2 bag record -s mcap` would (see bag/writer.py for the layout).
+"""mcap_recorder: records topics of the running graph into an MCAP bag folder.
+
+It records as `ros2 bag record -s mcap` would (see bag/writer.py for the layout).
 
 Subscribes raw (the CDR bytes go to disk undecoded) to the `topics` listed, or to every
 discovered topic that has a publisher, looking again every `discovery_period` for new ones.
@@ -61,8 +62,10 @@ def split_list(text: str) -> List[str]:
 
 
 def final_word(node: Node, text: str) -> None:
-    """Log a node's last line. After Ctrl-C the context is already shut down and the ROS
-    logger cannot reach /rosout (it prints a complaint instead): then the console it is.
+    """Log a node's last line.
+
+    After Ctrl-C the context is already shut down and the ROS logger cannot reach /rosout (it
+    prints a complaint instead): then the console it is.
     """
     if node.context.ok():
         node.get_logger().info(text)
@@ -79,8 +82,9 @@ def is_hidden(topic: str) -> bool:
 
 
 def recorded_qos(profile: QoSProfile) -> RecordedQos:
-    """A publisher's offered QoS as the graph reports it (history UNKNOWN, depth 0: kept as
-    reported, not invented).
+    """Return a publisher's offered QoS as the graph reports it.
+
+    History UNKNOWN, depth 0: kept as reported, not invented.
     """
     def ns(duration) -> int:
         value = duration.nanoseconds
@@ -95,7 +99,7 @@ def recorded_qos(profile: QoSProfile) -> RecordedQos:
 
 
 def request_qos(offered: List[RecordedQos], depth: int) -> QoSProfile:
-    """A subscription QoS that matches every publisher (rosbag2's adapt_request_to_offers)."""
+    """Return a subscription QoS that matches every publisher (rosbag2's adapt_request_to_offers)."""
     reliable = all(q.reliability == 'reliable' for q in offered)
     latched = bool(offered) and all(q.durability == 'transient_local' for q in offered)
     return QoSProfile(
@@ -208,8 +212,10 @@ class RecorderNode(Node):
         self._recordings[topic] = _Recording(type_name, msg_class, qos, subscription)
 
     def _adapt(self, topic: str, offered: List[RecordedQos]) -> None:
-        """A publisher that joined later may not match the subscription we have (best-effort
-        offer to a reliable request, volatile to transient-local): subscribe again, relaxed.
+        """Subscribe again, relaxed, when a publisher that joined later may not match.
+
+        It may not match the subscription we have: a best-effort offer to a reliable request,
+        volatile to transient-local.
         """
         recording = self._recordings[topic]
         wanted = request_qos(offered, self.params.subscription_depth)

@@ -1,7 +1,8 @@
-"""mcap_replay: publishes a bag's recorded CDR bytes onto the graph at the recorded pace, each
-topic with the QoS its publishers offered when it was recorded (rosbag2's choice: the recorded
-offer when all publishers agreed, else reliable/volatile; bags that recorded no QoS get that
-default too, which every subscriber matches except transient-local ones).
+"""mcap_replay: publishes a bag's recorded CDR bytes onto the graph at the recorded pace.
+
+Each topic has the QoS its publishers offered when it was recorded (rosbag2's choice: the
+recorded offer when all publishers agreed, else reliable/volatile; bags that recorded no QoS
+get that default too, which every subscriber matches except transient-local ones).
 
 Topic remapping is ROS's own: `--ros-args -r /scan:=/front/scan` (or `nmpcb replay --remap`)
 applies to the replay publishers. Playing a real LiDAR recording into the perception node:
@@ -53,9 +54,10 @@ PARAMETERS = (('', ReplayParams),)
 
 
 def publisher_qos(recorded: RecordedQos, depth: int) -> QoSProfile:
-    """An rclpy QoS offering what was recorded. Finite timing policies are kept (a subscriber
-    asking for a deadline only matches an offer at least as strict); liveliness stays
-    automatic, since nothing asserts it by hand here.
+    """Return an rclpy QoS offering what was recorded.
+
+    Finite timing policies are kept (a subscriber asking for a deadline only matches an offer
+    at least as strict); liveliness stays automatic, since nothing asserts it by hand here.
     """
     qos = QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth,

@@ -1,5 +1,7 @@
-"""Write a rosbag2-compatible MCAP bag folder from raw CDR bytes, as `ros2 bag record -s mcap`
-(Jazzy) lays it out: `<folder>/<name>_0.mcap`, `_1.mcap`, ... and `metadata.yaml` (version 9).
+"""Write a rosbag2-compatible MCAP bag folder from raw CDR bytes.
+
+The layout is the one `ros2 bag record -s mcap` (Jazzy) writes: `<folder>/<name>_0.mcap`,
+`_1.mcap`, ... and `metadata.yaml` (version 9).
 
 Each file: header profile `ros2`; a schema per type (`pkg/msg/Type`, encoding `ros2msg`, the
 full definition); a channel per topic (encoding `cdr`, metadata `offered_qos_profiles` as a
@@ -130,8 +132,9 @@ class BagWriter:
         return {name: t.spec for name, t in self._topics.items()}
 
     def add_topic(self, spec: TopicSpec) -> None:
-        """Register a topic (schema + channel) before its first message; re-adding the same
-        name is a no-op.
+        """Register a topic (schema + channel) before its first message.
+
+        Re-adding the same name is a no-op.
         """
         self._check_open()
         if spec.name in self._topics:
@@ -178,8 +181,10 @@ class BagWriter:
         self.write_metadata()
 
     def close(self) -> None:
-        """Finish the file (footer, summary) and write the final metadata.yaml. Idempotent.
-        After a write error the files are closed as they are (readable up to the last flush).
+        """Finish the file (footer, summary) and write the final metadata.yaml.
+
+        Idempotent. After a write error the files are closed as they are (readable up to the
+        last flush).
         """
         if self._closed:
             return
@@ -203,7 +208,7 @@ class BagWriter:
 
     # -- metadata ---------------------------------------------------------------------------
     def bag_metadata(self) -> dict:
-        """The `rosbag2_bagfile_information` mapping (rosbag2's key order)."""
+        """Return the `rosbag2_bagfile_information` mapping (rosbag2's key order)."""
         starts = [f.start_ns for f in self._files if f.start_ns is not None]
         ends = [f.end_ns for f in self._files if f.end_ns is not None]
         start, duration = _span(min(starts) if starts else None, max(ends) if ends else None)
@@ -244,8 +249,9 @@ class BagWriter:
         }
 
     def write_metadata(self) -> None:
-        """Rewrite metadata.yaml atomically (write a temporary file, then rename), so a crash
-        leaves either the previous or the new one, never half of one.
+        """Rewrite metadata.yaml atomically (write a temporary file, then rename).
+
+        A crash then leaves either the previous or the new one, never half of one.
         """
         text = yaml.dump({'rosbag2_bagfile_information': self.bag_metadata()}, Dumper=_YAML_DUMPER,
                          sort_keys=False, default_flow_style=False)
