@@ -1,5 +1,7 @@
-"""cmd_vel (speed, yaw rate) <-> Ackermann drive (speed, steering angle), and the driver-side
-command watchdog, for drivers that take `ackermann_msgs/AckermannDriveStamped` on `drive`.
+"""cmd_vel (speed, yaw rate) <-> Ackermann drive (speed, steering angle), and a command watchdog.
+
+Both serve drivers that take `ackermann_msgs/AckermannDriveStamped` on `drive`; the watchdog
+is the driver-side one.
 
 Pure: no rclpy, no ackermann_msgs. The steering geometry is the car's own
 (`VehicleParams.steering_for` / `.yaw_rate_for`, the bicycle model of eq. 25), so the adapter, the
@@ -22,8 +24,10 @@ class DriveCommand:
 
 def to_drive(vehicle: VehicleParams, speed: float, yaw_rate: float,
              previous_steering: float = 0.0) -> DriveCommand:
-    """The drive command for a cmd_vel: steering = atan(omega L / v) clipped to the steering
-    limit; at standstill the previous steering is held (no yaw rate can define it there).
+    """Return the drive command for a cmd_vel.
+
+    Steering = atan(omega L / v) clipped to the steering limit; at standstill the previous
+    steering is held (no yaw rate can define it there).
     """
     return DriveCommand(speed, vehicle.steering_for(speed, yaw_rate, previous_steering))
 
@@ -34,8 +38,10 @@ def to_twist(vehicle: VehicleParams, drive: DriveCommand) -> Tuple[float, float]
 
 
 class CommandWatchdog:
-    """The command a driver should execute now: the latest accepted cmd_vel, converted, or zero
-    speed (steering held) once no fresh command arrived within `timeout` seconds.
+    """The command a driver should execute now.
+
+    That is the latest accepted cmd_vel, converted, or zero speed (steering held) once no fresh
+    command arrived within `timeout` seconds.
 
     Speeds beyond the car's limits are clipped to them and counted; non-finite commands are
     rejected, so they count as no command and the watchdog stops the car.

@@ -1,5 +1,6 @@
-"""`ackermann_adapter`: cmd_vel -> `drive` (ackermann_msgs/AckermannDriveStamped) for drivers of
-the F1TENTH/VESC kind, with the driver-side command watchdog.
+"""`ackermann_adapter`: cmd_vel -> `drive` (ackermann_msgs/AckermannDriveStamped).
+
+It serves drivers of the F1TENTH/VESC kind, with the driver-side command watchdog.
 
 The command is republished at `publish_rate` so the driver always holds a fresh one, and becomes
 zero speed (steering held) when no cmd_vel arrived within `command_timeout`. Runs only where

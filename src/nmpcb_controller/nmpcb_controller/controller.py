@@ -67,8 +67,9 @@ def footprint_corners(vehicle: VehicleParams, states: np.ndarray) -> np.ndarray:
 
 def clear_of(vehicle: VehicleParams, states: np.ndarray, packed: 'PackedPolygons', subset: np.ndarray,
              margin: float = PLAN_CHECK_SLACK) -> bool:
-    """Whether the true footprint at every state (T, >=4) keeps `margin` from every polygon of
-    `packed` indexed by `subset`.
+    """Whether the true footprint at every state (T, >=4) keeps `margin` from the polygons.
+
+    The polygons are those of `packed` indexed by `subset`.
     """
     if not len(states) or not len(subset):
         return True
@@ -76,8 +77,9 @@ def clear_of(vehicle: VehicleParams, states: np.ndarray, packed: 'PackedPolygons
 
 
 def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray):
-    """(x, y, theta) after signed travel s of the rear axle with the steering held: a circular
-    arc (a line for zero steering), in closed form.
+    """(x, y, theta) after signed travel s of the rear axle with the steering held.
+
+    The path is a circular arc (a line for zero steering), in closed form.
     """
     x, y, _, theta = (float(c) for c in state[:4])
     half = s * math.tan(steer) / wheelbase / 2               # half the heading change
@@ -86,9 +88,11 @@ def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray)
 
 
 def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float) -> np.ndarray:
-    """States (T, 4) of a stop at full braking with the steering held, from `state` (excluded) to
-    standstill, every `spacing` metres of travel. Closed form: with the steering held the
-    bicycle's rear axle runs on a circle (a line for zero steering), whatever the speed.
+    """States (T, 4) of a stop at full braking with the steering held.
+
+    They run from `state` (excluded) to standstill, every `spacing` metres of travel. Closed
+    form: with the steering held the bicycle's rear axle runs on a circle (a line for zero
+    steering), whatever the speed.
     """
     v = float(state[2])
     distance = v * v / (2 * vehicle.max_accel)
@@ -99,14 +103,15 @@ def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacin
 
 
 def braking_input(vehicle: VehicleParams, speed: float, dt: float) -> float:
-    """The acceleration that brakes towards standstill within the limit, stopping exactly."""
+    """Return the acceleration that brakes towards standstill within the limit, stopping exactly."""
     return float(np.clip(-speed / dt, -vehicle.max_accel, vehicle.max_accel))
 
 
 def rollout(vehicle: VehicleParams, state: np.ndarray, inputs: np.ndarray, steps: int, steer_hold: float,
             dt: float) -> np.ndarray:
-    """States (steps+1, 4) of the prediction model under `inputs` (a, delta), then braking with
-    `steer_hold` for the remaining steps.
+    """States (steps+1, 4) of the prediction model under `inputs` (a, delta), then braking.
+
+    The braking holds `steer_hold` for the remaining steps.
     """
     states = np.empty((steps + 1, 4))
     states[0] = state[:4]
@@ -120,9 +125,10 @@ def rollout(vehicle: VehicleParams, state: np.ndarray, inputs: np.ndarray, steps
 
 def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: float,
                   commands: Sequence[Tuple[float, float, float]]) -> np.ndarray:
-    """The state at `end` from one measured at `start`, driven by the commands in flight, each
-    (time it took effect, speed, steer): the driver tracks the speed within the acceleration
-    limit and sets the steering (the contract of cmd_vel).
+    """Return the state at `end` from one measured at `start`, driven by the commands in flight.
+
+    Each command is (time it took effect, speed, steer): the driver tracks the speed within the
+    acceleration limit and sets the steering (the contract of cmd_vel).
     """
     x, y, v, theta = (float(c) for c in state[:4])
     t = start
@@ -142,9 +148,10 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
 
 def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, steer: float, hold: float,
                       spacing: float) -> np.ndarray:
-    """States (T, 4) of the car if the command (speed, steer) is the last it gets: it tracks the
-    speed within the acceleration limit for `hold` seconds (the driver's watchdog), then brakes
-    fully with the steering held, to standstill.
+    """States (T, 4) of the car if the command (speed, steer) is the last it gets.
+
+    The car tracks the speed within the acceleration limit for `hold` seconds (the driver's
+    watchdog), then brakes fully with the steering held, to standstill.
     """
     v0 = float(state[2])
     accel = math.copysign(vehicle.max_accel, speed - v0)
@@ -162,8 +169,9 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
 
 @dataclass(frozen=True)
 class CertifiedStop:
-    """A way to standstill checked against the true footprint: from `start`, the plan's `inputs`
-    one per dt, then full braking with `steer_hold`.
+    """A way to standstill checked against the true footprint.
+
+    From `start`, the plan's `inputs` one per dt, then full braking with `steer_hold`.
     """
 
     start: float
@@ -172,10 +180,12 @@ class CertifiedStop:
 
 
 class MpcController:
-    """`step(state, reference, obstacles, now)` -> ControlOutput. state [x, y, v, theta] of the
-    rear-axle centre, reference (N+1, 4) [x, y, v, theta] at now + k dt (see Plan.sample),
-    obstacles a sequence of ConvexPolygon / Circle (ids: stable keys for them, so that their dual
-    variables carry over between steps; default: the objects' identities), now in seconds.
+    """`step(state, reference, obstacles, now)` -> ControlOutput.
+
+    state [x, y, v, theta] of the rear-axle centre, reference (N+1, 4) [x, y, v, theta] at
+    now + k dt (see Plan.sample), obstacles a sequence of ConvexPolygon / Circle (ids: stable
+    keys for them, so that their dual variables carry over between steps; default: the objects'
+    identities), now in seconds.
     """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams):
@@ -210,9 +220,12 @@ class MpcController:
         return self._packed
 
     def _in_range(self, centres, packed: PackedPolygons, ids, ahead=None) -> Tuple[List[tuple], np.ndarray]:
-        """(distance, key, polygon, disc distances) of every obstacle within the inclusion radius
-        of the car's cover discs `centres`, the most relevant first; and the indices of the
-        polygons within reach of a stop, which every plan and stop is checked against.
+        """Every obstacle within the inclusion radius, most relevant first, and those within reach of a stop.
+
+        The first is a list of (distance, key, polygon, disc distances) of every obstacle within
+        the inclusion radius of the car's cover discs `centres`, the most relevant first; the
+        second the indices of the polygons within reach of a stop, which every plan and stop is
+        checked against.
 
         Relevance is the nearest approach of the discs along `ahead` (disc centres over the
         expected horizon; default: where the car is): when there are more obstacles in range
@@ -229,10 +242,11 @@ class MpcController:
         rank = gap if ahead is None or not len(near) else np.full(len(gap), np.inf)
         if ahead is not None and len(near):
             rank[near] = packed.signed_distance(ahead.reshape(-1, 2), near).min(axis=1)
-        return [(gap[i], ids[i], packed.polygons[i], disc[i]) for i in near[np.argsort(rank[near], kind='stable')]], checked
+        return [(gap[i], ids[i], packed.polygons[i], disc[i])
+                for i in near[np.argsort(rank[near], kind='stable')]], checked
 
     def _facets(self, poly: ConvexPolygon, points: np.ndarray) -> np.ndarray:
-        """Indices (ascending) of the facets that face `points` most; all when they fit."""
+        """Return the indices (ascending) of the facets that face `points` most; all when they fit."""
         S = self.params.facets_per_obstacle
         n = len(poly.b)
         if n <= S:
@@ -244,7 +258,9 @@ class MpcController:
 
     def step(self, state, reference, obstacles: Sequence, now: float, ids: Optional[Sequence] = None,
              state_time: Optional[float] = None, deadline: Optional[float] = None) -> ControlOutput:
-        """`now`: when the command takes effect (the reference starts there); `state_time`: when
+        """Compute one step's ControlOutput.
+
+        `now`: when the command takes effect (the reference starts there); `state_time`: when
         the state was measured (default `now`), the state is predicted to `now` over the commands
         in flight; `deadline`: this step's solve budget in seconds (default params.deadline).
         """
@@ -322,8 +338,9 @@ class MpcController:
                              sol.iterations, '', K, now)
 
     def _guess(self, state, reference, now) -> np.ndarray:
-        """States (N+1, 4) the solution is expected near: the previous plan moved on, else the
-        reference.
+        """States (N+1, 4) the solution is expected near.
+
+        The previous plan moved on, else the reference.
         """
         age = self._plan_age(now)
         if age is None or self.params.solver == 'ipopt_default':
@@ -335,7 +352,7 @@ class MpcController:
         return guess
 
     def _plan_age(self, now) -> Optional[int]:
-        """Steps since the last accepted plan, or None when there is none fresh enough."""
+        """Return the steps since the last accepted plan, or None when there is none fresh enough."""
         if self._last is None:
             return None
         age = int(round((now - self._last_time) / self.params.dt))
@@ -354,9 +371,10 @@ class MpcController:
         return ''
 
     def _certify(self, sol: Solution, checked: np.ndarray, now: float) -> Optional[CertifiedStop]:
-        """The longest certified stop the plan leaves: its first j inputs (the committed one and
-        up to fallback_steps more), then full braking with the steering of the j-th, clear of
-        every obstacle to standstill. None: the plan leaves no way to stop.
+        """Return the longest certified stop the plan leaves; None when it leaves no way to stop.
+
+        The stop is its first j inputs (the committed one and up to fallback_steps more), then
+        full braking with the steering of the j-th, clear of every obstacle to standstill.
         """
         p = self.params
         for j in range(min(p.fallback_steps + 1, p.horizon), 0, -1):
@@ -382,9 +400,11 @@ class MpcController:
 
     def _fallback(self, state, now, reason, checked: np.ndarray, allow_plan=True, status='',
                   solve_time=0.0, iterations=0, obstacles=0) -> ControlOutput:
-        """The certified stop from the state the car is in: the rest of its plan part if that
-        still checks clear, else full braking with the steering held (counted `no_clear_stop`
-        when even that stop does not check clear). Once braking, the plan part is given up.
+        """Return the certified stop from the state the car is in.
+
+        That is the rest of its plan part if that still checks clear, else full braking with
+        the steering held (counted `no_clear_stop` when even that stop does not check clear).
+        Once braking, the plan part is given up.
         """
         p, veh = self.params, self.vehicle
         self.fallbacks[reason] += 1

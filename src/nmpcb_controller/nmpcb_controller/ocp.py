@@ -108,8 +108,8 @@ class MpcParams:
             raise ValueError('cbf_horizon must lie in [1, horizon - 1]')
         if not 0 <= self.gamma < 1:
             raise ValueError('gamma must satisfy 0 <= gamma < 1')
-        for name in ('dt', 'deadline', 'dual_bound', 'stop_check_spacing', 'dcbf_sharpness', 'max_steer_rate', 'tolerance',
-                     'acceptable_tolerance'):
+        for name in ('dt', 'deadline', 'dual_bound', 'stop_check_spacing', 'dcbf_sharpness', 'max_steer_rate',
+                     'tolerance', 'acceptable_tolerance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
         if min(self.clearance_margin, self.inclusion_radius, self.stop_margin, self.feasible_tolerance,
@@ -123,9 +123,10 @@ class MpcParams:
 
 
 def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
-    """How far obstacles matter to the car now: what the horizon can reach at top speed, plus
-    the braking distance (an obstacle must be seen before the car is committed to it), plus the
-    car's extent and margin.
+    """How far obstacles matter to the car now.
+
+    That is what the horizon can reach at top speed, plus the braking distance (an obstacle
+    must be seen before the car is committed to it), plus the car's extent and margin.
     """
     reach = vehicle.max_speed * params.horizon * params.dt
     return reach + vehicle.braking_distance + vehicle.footprint_radius + params.clearance_margin
@@ -137,9 +138,10 @@ def effective_inclusion_radius(params: MpcParams, vehicle: VehicleParams) -> flo
 
 
 class _Layout:
-    """Where each named block of a flat vector lives: index arrays of shape (stages, ...) per
-    name, so that a solution can be shifted by a stage and moved between slot assignments with
-    a few numpy takes.
+    """Where each named block of a flat vector lives: index arrays of shape (stages, ...) per name.
+
+    They let a solution be shifted by a stage and moved between slot assignments with a few
+    numpy takes.
     """
 
     def __init__(self):
@@ -284,9 +286,10 @@ class MpcProblem:
         self._bind_buffers()
 
     def _bind_buffers(self) -> None:
-        """Bind the solver's inputs and outputs to numpy arrays once: a call through CasADi's
-        buffer reads and writes them in place, where a keyword call converts eight arrays to DM
-        and back each time (0.3 ms of a 2.7 ms solve, measured).
+        """Bind the solver's inputs and outputs to numpy arrays once.
+
+        A call through CasADi's buffer reads and writes them in place, where a keyword call
+        converts eight arrays to DM and back each time (0.3 ms of a 2.7 ms solve, measured).
         """
         self._buffer, self._run = self._solver.buffer()
         n_p = self._nlp['p'].numel()
@@ -326,10 +329,11 @@ class MpcProblem:
         return ca.nlpsol('mpc', plugin, self._nlp, opts)
 
     def _compiled(self, plugin: str, opts: dict) -> str:
-        """The NLP's functions compiled to a shared library (gcc -O2), cached on disk by a hash
-        of the NLP itself (its expression graph, the solver and its structure, the CasADi
-        version), so that a restart does not pay the compiler again and a changed problem
-        never runs an old library.
+        """Return the NLP's functions compiled to a shared library (gcc -O2), cached on disk.
+
+        The cache is keyed by a hash of the NLP itself (its expression graph, the solver and its
+        structure, the CasADi version), so that a restart does not pay the compiler again and a
+        changed problem never runs an old library.
         """
         nlp = ca.Function('nlp', [self._nlp['x'], self._nlp['p']], [self._nlp['f'], self._nlp['g']])
         key = hashlib.sha1(repr((ca.__version__, plugin, self._structure, nlp.serialize())).encode()).hexdigest()[:16]
@@ -357,11 +361,12 @@ class MpcProblem:
 
     def warm_start(self, state, previous_input, guess: np.ndarray, A: np.ndarray, b: np.ndarray,
                    prev: Optional[Solution], slot_source: np.ndarray, facet_source: np.ndarray):
-        """(w, lam_g, lam_x) for the next solve. With `prev` (and a warm-starting solver): its
-        primal and multipliers shifted one stage; slot s takes the old slot slot_source[s] and its
-        facets facet_source[s] (-1: new). New slots start from feasible duals at the `guess`
-        states (N+1, 4): weight 1 on the facet facing each point. Without: a cold start along the
-        guess, at the current speed.
+        """(w, lam_g, lam_x) for the next solve.
+
+        With `prev` (and a warm-starting solver): its primal and multipliers shifted one stage;
+        slot s takes the old slot slot_source[s] and its facets facet_source[s] (-1: new). New
+        slots start from feasible duals at the `guess` states (N+1, 4): weight 1 on the facet
+        facing each point. Without: a cold start along the guess, at the current speed.
         """
         lay, glay = self.layout.index, self.glayout.index
         w = np.zeros(self.layout.size)

@@ -1,5 +1,6 @@
-"""The obstacle-avoidance blocks of the controller's OCP, by name: one file each, one interface
-(`block.ObstacleBlock`).
+"""The obstacle-avoidance blocks of the controller's OCP, by name.
+
+One file each, one interface (`block.ObstacleBlock`).
 
 This module imports no CasADi, so that the launch files, the `nmpcb` command and the graph
 table can list the formulations and their needs without loading the solver; `load(name)`
@@ -44,11 +45,11 @@ def formulation(name: str) -> Formulation:
 
 
 def load(name: str):
-    """The ObstacleBlock subclass of a formulation."""
+    """Return the ObstacleBlock subclass of a formulation."""
     return importlib.import_module(formulation(name).module).Block
 
 
 def parameter_overrides(name: str) -> dict:
-    """The controller parameters a formulation needs beside `formulation` itself."""
+    """Return the controller parameters a formulation needs beside `formulation` itself."""
     extra = {'solver': STAGE_COUPLING_SOLVER} if formulation(name).couples_stages else {}
     return {'formulation': name, **extra}

@@ -1,5 +1,6 @@
-"""The interface every obstacle-avoidance block of the OCP implements, and the disc cover of
-the car that the point-robot blocks share.
+"""The interface every obstacle-avoidance block of the OCP implements, and the car's disc cover.
+
+The disc cover of the car is the one the point-robot blocks share.
 
 The OCP builder (nmpcb_controller.ocp) owns the states, inputs, dynamics, costs and the relaxation
 omega (one per slot and step, with the cost p_omega (omega - 1)^2 of eq. 26c); a block adds, for
@@ -26,8 +27,9 @@ NewVariable = Callable[..., ca.SX]
 
 @dataclass(frozen=True)
 class Cover:
-    """Points along the car's axis (offsets from the rear axle) and the disc radius around each
-    that together cover the true rectangle; the OCP keeps each disc the margin off obstacles.
+    """Points along the car's axis and the disc radius around each, covering the true rectangle.
+
+    The points are offsets from the rear axle; the OCP keeps each disc the margin off obstacles.
     """
 
     offsets: np.ndarray
@@ -47,20 +49,23 @@ class Cover:
 
 
 def point_on_axis(X, offset: float):
-    """The point `offset` metres along the car's axis from the rear axle of stage state X."""
+    """Return the point `offset` metres along the car's axis from the rear axle of stage state X."""
     return ca.vertcat(X[0] + offset * ca.cos(X[3]), X[1] + offset * ca.sin(X[3]))
 
 
 def facing_facets(points: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The facet (index) each point (T, 2) lies farthest outside of: weight 1 on it alone is a
-    feasible dual of the point's distance to the polygon.
+    """Return the facet (index) each point (T, 2) lies farthest outside of.
+
+    Weight 1 on it alone is a feasible dual of the point's distance to the polygon.
     """
     return np.argmax(points @ A.T - b, axis=1)
 
 
 class ObstacleBlock:
-    """One formulation's obstacle constraints. `columns` distances per obstacle (one per disc,
-    or one for the whole rectangle), each kept `margins[j]` off the obstacle.
+    """One formulation's obstacle constraints.
+
+    `columns` distances per obstacle (one per disc, or one for the whole rectangle), each kept
+    `margins[j]` off the obstacle.
     """
 
     columns: int
@@ -71,21 +76,25 @@ class ObstacleBlock:
 
     def stage(self, k: int, slots: int, facets: int, Xk, Xprev, A, b, h, omega,
               var: NewVariable) -> Tuple[int, List[Constraint]]:
-        """The block's variables (how many new entries, made with `var`) and constraints at step k,
+        """Return the block's variables and constraints at step k.
+
+        The variables come as the number of new entries, made with `var`; the constraints are
         for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S), h (K columns) are the
         OCP's parameters, omega (K) the relaxation of each slot, Xk and Xprev the stage states.
         """
         raise NotImplementedError
 
     def distances(self, state: np.ndarray, polygons: Sequence[ConvexPolygon], disc: np.ndarray) -> np.ndarray:
-        """h (len(polygons), columns): the exact distances at `state` the DCBF decays from; `disc`
-        (len(polygons), discs) are the cover discs' centre distances, already measured.
+        """Return h (len(polygons), columns), the exact distances at `state` the DCBF decays from.
+
+        `disc` (len(polygons), discs) are the cover discs' centre distances, already measured.
         """
         return disc.reshape(-1, self.columns)
 
     def initial_duals(self, w: np.ndarray, index: dict, stages: dict, slot: int, states: np.ndarray,
                       A: np.ndarray, b: np.ndarray) -> None:
-        """Set feasible starting values of the block's variables of a new slot in w, given the
-        layout (`index[name]` (stages, K, ...) into w, `stages[name]` their steps), the expected
-        states (N+1, 4) and the slot's halfspaces A (S, 2), b (S).
+        """Set feasible starting values of the block's variables of a new slot in w.
+
+        It is given the layout (`index[name]` (stages, K, ...) into w, `stages[name]` their
+        steps), the expected states (N+1, 4) and the slot's halfspaces A (S, 2), b (S).
         """

@@ -1,6 +1,7 @@
-"""MDD-I (the paper's eqs. 13, 22-24): points along the car's axis, each with a disc that covers
-its share of the true rectangle, against convex polygons through the dual of the point-to-polygon
-distance:
+"""MDD-I (the paper's eqs. 13, 22-24): discs along the car's axis against convex polygons.
+
+Points along the car's axis, each with a disc that covers its share of the true rectangle,
+against convex polygons through the dual of the point-to-polygon distance:
 
     (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j),  ||A^T lam|| <= 1,  lam >= 0,
 

@@ -1,5 +1,7 @@
-"""MDD-II (Thirugnanam et al., ICRA 2022): the car's true rectangle {p + R(theta) z : G z <= g}
-against convex polygons through the polytope-to-polytope dual:
+"""MDD-II (Thirugnanam et al., ICRA 2022): the car's true rectangle against convex polygons.
+
+The rectangle {p + R(theta) z : G z <= g} meets convex polygons through the polytope-to-polytope
+dual:
 
     -g^T mu + (A t(x_k) - b)^T lam - m >= omega gamma^k (h_i - m),
     G^T mu + R(theta)^T A^T lam = 0,  ||A^T lam|| <= 1,  lam, mu >= 0,

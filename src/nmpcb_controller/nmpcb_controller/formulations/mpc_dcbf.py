@@ -1,4 +1,6 @@
-"""MPC-DCBF (the paper's eq. 7), the slow baseline: the primal DCBF
+"""MPC-DCBF (the paper's eq. 7), the slow baseline: the primal DCBF.
+
+The constraint is
 
     h(x_k) - m >= omega gamma (h(x_{k-1}) - m)
 
