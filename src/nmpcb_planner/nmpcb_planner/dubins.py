@@ -1,5 +1,7 @@
-"""Dubins curves: the shortest path of bounded curvature between two poses (Dubins 1957,
-Shkel & Lumelsky 2001), and its time parametrisation at a reference speed.
+"""Dubins curves: the shortest path of bounded curvature between two poses, timed at a speed.
+
+The path is Dubins' (Dubins 1957, Shkel & Lumelsky 2001); its time parametrisation is at a
+reference speed.
 
 Pure numpy. A path is three segments, each a left turn (L), a straight (S) or a right turn (R),
 of one of the six words LSL, RSR, LSR, RSL, RLR, LRL. Poses are [x, y, theta].
@@ -20,8 +22,10 @@ def _mod2pi(angle: float) -> float:
 
 
 def _word_lengths(word: str, alpha: float, beta: float, d: float) -> Optional[Tuple[float, float, float]]:
-    """Normalised segment lengths (t, p, q) of one word in the frame where the start lies at the
-    origin, the goal at (d, 0) and the turning radius is 1; None where the word does not exist.
+    """Normalised segment lengths (t, p, q) of one word; None where the word does not exist.
+
+    The frame is the one where the start lies at the origin, the goal at (d, 0) and the turning
+    radius is 1.
     """
     sa, sb, ca, cb = np.sin(alpha), np.sin(beta), np.cos(alpha), np.cos(beta)
     c_ab = np.cos(alpha - beta)
@@ -80,8 +84,9 @@ class DubinsPath:
         return float(sum(self.segments))
 
     def sample(self, step: float) -> Tuple[np.ndarray, np.ndarray]:
-        """Poses (M, 3) every `step` metres of arc length, the end pose included exactly, and
-        their arc lengths s (M,).
+        """Poses (M, 3) every `step` metres of arc length, and their arc lengths s (M,).
+
+        The end pose is included exactly.
         """
         if not step > 0:
             raise ValueError(f'sampling step must be positive, got {step}')
@@ -140,15 +145,16 @@ def candidate_paths(start, goal, radius: float) -> list:
 
 
 def shortest_path(start, goal, radius: float) -> DubinsPath:
-    """The shortest of the six words between `start` and `goal` for turning radius `radius`."""
+    """Return the shortest of the six words between `start` and `goal` for turning radius `radius`."""
     return min(candidate_paths(start, goal, radius), key=lambda p: p.length)
 
 
 def turn_and_straight(start, point, radius: float) -> DubinsPath:
-    """The shorter of the two paths of one turn and one straight from `start` to the position
-    `point` (any final heading): the shortest path there when the point lies outside both
-    turning circles (else a shorter one turns twice; the turning circles touch only at the
-    car, so one side always has a way).
+    """Return the shorter of the two paths of one turn and one straight from `start` to `point`.
+
+    `point` is a position (any final heading). The path is the shortest one there when the point
+    lies outside both turning circles (else a shorter one turns twice; the turning circles touch
+    only at the car, so one side always has a way).
     """
     start = np.asarray(start, dtype=float).reshape(3)
     x, y, theta = start
@@ -175,8 +181,10 @@ def dubins_poses(start, goal, radius: float, step: float) -> Tuple[np.ndarray, n
 
 def time_parametrize(s: np.ndarray, speed: float, decel: float = 0.0,
                      t0: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
-    """Times (M,) and speeds (M,) for poses at arc lengths s: cruise at `speed`, and where
-    `decel` > 0 slow down so as to stop at the path's end (v = sqrt(2 decel (s_end - s))).
+    """Return times (M,) and speeds (M,) for poses at arc lengths s.
+
+    Cruise at `speed`, and where `decel` > 0 slow down so as to stop at the path's end
+    (v = sqrt(2 decel (s_end - s))).
     """
     if not speed > 0:
         raise ValueError(f'reference speed must be positive, got {speed}')

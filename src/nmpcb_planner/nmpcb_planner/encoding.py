@@ -1,5 +1,6 @@
-"""What the network reads and predicts, in the scene frame (see grid.py), shared by training
-and the planner at run time. Pure numpy.
+"""What the network reads and predicts, in the scene frame (see grid.py).
+
+It is shared by training and the planner at run time. Pure numpy.
 
 * the reference path: the Dubins curve start -> goal, `dubins_points` poses evenly spaced in arc
   length, as scene features [x, y, cos, sin];
@@ -39,7 +40,7 @@ class EncodingParams:
 
 
 def reference_features(frame: SceneFrame, start, goal, radius: float, points: int) -> np.ndarray:
-    """The Dubins curve start -> goal as (points, 4) scene features."""
+    """Return the Dubins curve start -> goal as (points, 4) scene features."""
     path = shortest_path(start, goal, radius)
     return frame.poses_to_features(path.poses_at(np.linspace(0.0, path.length, points)))
 
@@ -63,8 +64,9 @@ def decode_target(current: np.ndarray, output: np.ndarray, params: EncodingParam
 
 def training_example(scenario: Scenario, trajectory: np.ndarray, turning_radius: float,
                      params: EncodingParams) -> Dict[str, np.ndarray]:
-    """One instance as the network's inputs and labels (float32): reference (K, 4), grid
-    (cells, cells), goal (4,), path (T, 4) and targets (T, 4).
+    """One instance as the network's inputs and labels (float32).
+
+    These are reference (K, 4), grid (cells, cells), goal (4,), path (T, 4) and targets (T, 4).
     """
     start, goal = np.asarray(scenario.start, float), np.asarray(scenario.goal, float)
     frame = SceneFrame(start, goal, params.min_scene_length)

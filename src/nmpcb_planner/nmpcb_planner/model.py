@@ -54,22 +54,22 @@ class NeuralDubinsModel(nn.Module):
 
     @torch.jit.export
     def encode_path(self, reference: torch.Tensor) -> DecoderState:
-        """reference (B, K, 4) -> H, the decoder's first state."""
+        """Encode reference (B, K, 4) -> H, the decoder's first state."""
         _, (h, c) = self.path_encoder(reference)
         return h, c
 
     @torch.jit.export
     def encode_grid(self, grid: torch.Tensor) -> torch.Tensor:
-        """grid (B, cells, cells) -> Z (B, F)."""
+        """Encode grid (B, cells, cells) -> Z (B, F)."""
         return self.obstacle_encoder(grid.unsqueeze(1))
 
     def encode(self, reference: torch.Tensor, grid: torch.Tensor) -> Tuple[DecoderState, torch.Tensor]:
-        """reference (B, K, 4), grid (B, cells, cells) -> (H as the decoder's first state, Z (B, F))."""
+        """Encode reference (B, K, 4), grid (B, cells, cells) -> (H as the decoder's first state, Z (B, F))."""
         return self.encode_path(reference), self.encode_grid(grid)
 
     def decode(self, state: DecoderState, z: torch.Tensor, goal: torch.Tensor,
                path: torch.Tensor) -> Tuple[torch.Tensor, DecoderState]:
-        """Decoder over path (B, T, 4) from `state`: outputs (B, T, 4) and the state after T ticks."""
+        """Run the decoder over path (B, T, 4) from `state`: outputs (B, T, 4) and the state after T ticks."""
         steps = path.shape[1]
         inputs = torch.cat([z[:, None].expand(-1, steps, -1), goal[:, None].expand(-1, steps, -1), path], dim=2)
         out, state = self.decoder(inputs, state)
@@ -81,9 +81,10 @@ class NeuralDubinsModel(nn.Module):
 
 
 class DecoderTick:
-    """The decoder (LSTM and head) of a model for one tick at a time, in numpy: the run-time
-    step. A tick is two small matrix-vector products, for which torch's per-call overhead is
-    most of the cost (measured: ~0.4 ms per tick in torch, ~0.07 ms here). The equations are
+    """The decoder (LSTM and head) of a model for one tick at a time, in numpy: the run-time step.
+
+    A tick is two small matrix-vector products, for which torch's per-call overhead is most of
+    the cost (measured: ~0.4 ms per tick in torch, ~0.07 ms here). The equations are
     torch.nn.LSTM's (gates i, f, g, o); `condition` folds in the inputs that stay the same
     while the map and the goal do: Z and the goal.
     """
@@ -113,8 +114,10 @@ class DecoderTick:
 
 
 def export_torchscript(model: NeuralDubinsModel, path: Optional[Path] = None) -> torch.jit.ScriptModule:
-    """The network compiled to TorchScript (for the robot: no Python model code on the hot
-    path), in eval mode, optionally saved to `path` for `torch.jit.load`.
+    """Return the network compiled to TorchScript, in eval mode, optionally saved to `path`.
+
+    TorchScript is for the robot: no Python model code on the hot path. The saved file is for
+    `torch.jit.load`.
     """
     scripted = torch.jit.script(model.eval())
     if path is not None:
@@ -149,8 +152,10 @@ def _encoding_from_dict(data: dict) -> EncodingParams:
 
 
 def load_checkpoint(path: Optional[Path] = None) -> Checkpoint:
-    """A checkpoint file; a bare file name is one shipped in the package (models/), and None or
-    '' the one shipped for the paper's car.
+    """Load a checkpoint file.
+
+    A bare file name is one shipped in the package (models/), and None or '' the one shipped for
+    the paper's car.
     """
     name = str(path) if path else SHIPPED_MODEL
     if Path(name).name == name and not Path(name).is_file():

@@ -1,5 +1,7 @@
-"""The planner cores: Neural Dubins (the paper's section III-A) and the obstacle-unaware Dubins
-baseline, behind one interface usable by the closed-loop runner and the node:
+"""The planner cores: Neural Dubins (the paper's section III-A) and the Dubins baseline.
+
+The obstacle-unaware Dubins baseline and Neural Dubins are behind one interface usable by the
+closed-loop runner and the node:
 
     planner = NeuralDubinsPlanner(PlannerParams(), VehicleParams())
     result = planner.plan(state, goal, obstacles, t)   # result.plan; planner(...) gives the plan alone
@@ -77,8 +79,10 @@ class GoalRefused(ValueError):
 
 
 def obstacle_key(obstacles: Sequence[Obstacle]) -> bytes:
-    """The obstacles' geometry as bytes: equal keys, equal obstacles (new objects included,
-    as each perception message brings), so work that depends on them alone can be reused.
+    """Return the obstacles' geometry as bytes: equal keys, equal obstacles.
+
+    New objects are included, as each perception message brings them, so work that depends on
+    the obstacles alone can be reused.
     """
     parts = []
     for o in obstacles:
@@ -142,8 +146,9 @@ class NeuralDubinsPlanner:
         self._obstacle_key = None
 
     def forget_map(self) -> None:
-        """Drop the cached grid and obstacle feature Z, so that the next step draws the grid
-        and runs the CNN again.
+        """Drop the cached grid and obstacle feature Z.
+
+        The next step then draws the grid and runs the CNN again.
         """
         self._grid_bytes = b''
         self._obstacle_key = None
@@ -189,8 +194,9 @@ class NeuralDubinsPlanner:
         return max(self.checkpoint.encoding.lookahead * self._frame.length, 2.0 * self.radius)
 
     def _predict(self, pose: np.ndarray, obstacles, key: bytes) -> tuple:
-        """The network's target [x, y, theta], the Dubins path to it and '' — or the reason
-        it is not usable. `key`: obstacle_key(obstacles).
+        """Return the network's target, the Dubins path to it and '' — or the reason it is not usable.
+
+        The target is [x, y, theta]. `key`: obstacle_key(obstacles).
         """
         enc = self.checkpoint.encoding
         current = self._frame.poses_to_features(pose)[0]
@@ -222,8 +228,9 @@ class NeuralDubinsPlanner:
         return target, path, ''
 
     def _geometry(self, obstacles) -> tuple:
-        """(obstacle_key, centres (n, 2), bounding radii (n,)) of the obstacles; the arrays are
-        kept while the key is the same.
+        """(obstacle_key, centres (n, 2), bounding radii (n,)) of the obstacles.
+
+        The arrays are kept while the key is the same.
         """
         key = obstacle_key(obstacles)
         if key != self._geometry_cache[0]:
@@ -233,9 +240,10 @@ class NeuralDubinsPlanner:
         return self._geometry_cache
 
     def _footprint_clearance(self, pose: np.ndarray, obstacles, margin: float) -> float:
-        """Clearance of the footprint at `pose`, exact for obstacles within `margin` of it
-        (a bounding-circle test around the footprint's centre skips the rest; inf when none is
-        that near).
+        """Clearance of the footprint at `pose`, exact for obstacles within `margin` of it.
+
+        A bounding-circle test around the footprint's centre skips the rest; inf when none is
+        that near.
         """
         v = self.vehicle
         offset = v.length / 2 - v.rear_overhang
@@ -246,9 +254,11 @@ class NeuralDubinsPlanner:
         return clearance(v.footprint(*pose), [obstacles[i] for i in near]) if len(near) else float('inf')
 
     def _loop_free_path(self, pose: np.ndarray, target: np.ndarray):
-        """The Dubins path to the target — or, when that loops (longer than max_detour times
-        the straight distance), to the target's position at the heading of the straight line
-        to it — with the target it ends at; (None, None) when both loop.
+        """Return a Dubins path that does not loop, with the target it ends at.
+
+        That is the path to the target — or, when that loops (longer than max_detour times the
+        straight distance), to the target's position at the heading of the straight line to it;
+        (None, None) when both loop.
         """
         distance = float(np.hypot(*(target[:2] - pose[:2])))
         limit = self.params.max_detour * max(distance, self.radius)
@@ -260,8 +270,9 @@ class NeuralDubinsPlanner:
         return None, None
 
     def _usable(self, pose, target, obstacles):
-        """(path, target) to a previous target while it lies ahead, clear and reachable without
-        a loop; else (None, None).
+        """(path, target) to a previous target while it lies ahead, clear and reachable.
+
+        Reachable means without a loop; else (None, None).
         """
         if np.dot(target[:2] - pose[:2], [np.cos(pose[2]), np.sin(pose[2])]) <= 0:
             return None, None
@@ -272,8 +283,10 @@ class NeuralDubinsPlanner:
     # --- references -----------------------------------------------------------------------
 
     def _to(self, pose, target, t, source, stop=False, fallback='') -> PlannerResult:
-        """The plan to `target`; at its heading where that needs no loop, else at the heading
-        of the straight line to it (the goal counts as reached by position alone).
+        """Return the plan to `target`.
+
+        It is at its heading where that needs no loop, else at the heading of the straight line
+        to it (the goal counts as reached by position alone).
         """
         path, reachable = self._loop_free_path(pose, target)
         if path is None:

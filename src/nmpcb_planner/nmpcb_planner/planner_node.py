@@ -1,6 +1,8 @@
-"""The planner node shared by `neural_dubins_planner` and `dubins_planner`: odometry, obstacles
-and a goal in; each planning step, the time-parametrised plan (nav_msgs/Path, each pose
-stamped with its reference time) and the target out. The planning is all in planner.py.
+"""The planner node shared by `neural_dubins_planner` and `dubins_planner`.
+
+Odometry, obstacles and a goal in; each planning step, the time-parametrised plan
+(nav_msgs/Path, each pose stamped with its reference time) and the target out. The planning
+is all in planner.py.
 """
 from __future__ import annotations
 

@@ -1,12 +1,13 @@
-"""The RDA planner baseline (Han et al., "RDA: An Accelerated Collision Free Motion Planner for
-Autonomous Navigation in Cluttered Environments", IEEE RA-L 8(3), 2023), reimplemented from its
-published description on CasADi's QP interface.
+"""The RDA planner baseline (Han et al., IEEE RA-L 8(3), 2023), reimplemented on CasADi's QP interface.
+
+The paper is "RDA: An Accelerated Collision Free Motion Planner for Autonomous Navigation in
+Cluttered Environments"; this is reimplemented from its published description.
 
 A receding-horizon MPC of the kinematic bicycle (linearised about the previous solution) tracks
 a given reference path: by default a global plan (A* around the obstacles in view, ending in a
-turn and a straight into the goal); or the obstacle-unaware Dubins curve to the goal pose. Collision avoidance is OBCA's: the car's true
-rectangle {p + R(theta) z : G z <= g} keeps a distance d_t from each obstacle {y : A y <= b}
-when there are lambda >= 0, mu >= 0 with
+turn and a straight into the goal); or the obstacle-unaware Dubins curve to the goal pose.
+Collision avoidance is OBCA's: the car's true rectangle {p + R(theta) z : G z <= g} keeps a
+distance d_t from each obstacle {y : A y <= b} when there are lambda >= 0, mu >= 0 with
 
     I = lambda^T (A p_t - b) - mu^T g - d_t >= 0,   H = G^T mu + R(theta_t)^T A^T lambda = 0,
     ||A^T lambda|| <= 1,
@@ -107,9 +108,9 @@ class RdaParams:
             raise ValueError(f'qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}')
         if self.reference not in REFERENCES:
             raise ValueError(f'reference must be one of {REFERENCES}, got {self.reference!r}')
-        for name in ('coupling_range', 'global_resolution', 'global_inflation', 'global_margin', 'global_approach', 'global_replan_period',
-                     'dt', 'cruise_speed', 'radius_factor', 'path_step', 'rho_distance', 'rho_rotation',
-                     'tolerance', 'max_steer_rate', 'min_sd'):
+        for name in ('coupling_range', 'global_resolution', 'global_inflation', 'global_margin', 'global_approach',
+                     'global_replan_period', 'dt', 'cruise_speed', 'radius_factor', 'path_step', 'rho_distance',
+                     'rho_rotation', 'tolerance', 'max_steer_rate', 'min_sd'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')
         if not self.min_sd <= self.max_sd:
@@ -145,7 +146,7 @@ def _rotation_t(theta):
 
 
 def _rotation_t_derivative(theta):
-    """d R(theta)^T / d theta."""
+    """Return d R(theta)^T / d theta."""
     c, s = ca.cos(theta), ca.sin(theta)
     return ca.vertcat(ca.horzcat(-s, c), ca.horzcat(-c, -s))
 
@@ -168,15 +169,16 @@ class _Pack:
         return vector[sl].reshape(shape)
 
     def sym(self, vector, name: str):
-        """The block as a CasADi matrix (rows x cols) from a flat symbolic vector (row-major)."""
+        """Return the block as a CasADi matrix (rows x cols) from a flat symbolic vector (row-major)."""
         sl, shape = self.slices[name]
         rows, cols = (shape + (1,))[:2] if len(shape) == 1 else (shape[0], int(np.prod(shape[1:])))
         return ca.reshape(vector[sl.start:sl.stop], cols, rows).T
 
 
 def _point_segment_gaps(points, starts, ends):
-    """Vectors from the closest point of each segment to each point: points (T, P, 2), segments
-    (T, E, 2) each -> (T, P, E, 2).
+    """Vectors from the closest point of each segment to each point.
+
+    points (T, P, 2), segments (T, E, 2) each -> (T, P, E, 2).
     """
     edge = ends - starts
     rel = points[:, :, None, :] - starts[:, None, :, :]
@@ -185,8 +187,10 @@ def _point_segment_gaps(points, starts, ends):
 
 
 def _best_separating_direction(corners, vertices):
-    """Per step, the unit direction n (from the obstacle towards the car) that maximises
-    min_car n.v - max_obstacle n.u: corners (T, 4, 2) of the car, vertices (V, 2) of the obstacle.
+    """Per step, the unit direction n (from the obstacle towards the car) that best separates.
+
+    It maximises min_car n.v - max_obstacle n.u: corners (T, 4, 2) of the car, vertices (V, 2)
+    of the obstacle.
     """
     T = len(corners)
     obstacle = np.broadcast_to(vertices, (T,) + vertices.shape)
@@ -200,7 +204,8 @@ def _best_separating_direction(corners, vertices):
     def outward(poly):
         edge = np.roll(poly, -1, axis=1) - poly
         return np.stack([edge[..., 1], -edge[..., 0]], -1) / np.linalg.norm(edge, axis=-1, keepdims=True)
-    candidates = np.concatenate([nearest[:, None, :] / np.maximum(np.linalg.norm(nearest, axis=1), 1e-12)[:, None, None],
+    candidates = np.concatenate([nearest[:, None, :]
+                                 / np.maximum(np.linalg.norm(nearest, axis=1), 1e-12)[:, None, None],
                                  outward(obstacle), -outward(corners)], axis=1)                  # (T, K, 2)
     separation = (np.einsum('tkj,tvj->tkv', candidates, corners).min(axis=2)
                   - np.einsum('tkj,vj->tkv', candidates, vertices).max(axis=2))
@@ -208,9 +213,11 @@ def _best_separating_direction(corners, vertices):
 
 
 class RdaPlanner:
-    """`plan(state, goal, obstacles, now, ids=None) -> RdaResult`. state [x, y, v, theta] of the
-    rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon / Circle, now in seconds, ids
-    stable keys of the obstacles (their duals carry over between calls; default: identities).
+    """`plan(state, goal, obstacles, now, ids=None) -> RdaResult`.
+
+    state [x, y, v, theta] of the rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon /
+    Circle, now in seconds, ids stable keys of the obstacles (their duals carry over between
+    calls; default: identities).
     """
 
     def __init__(self, params: RdaParams, vehicle: VehicleParams):
@@ -254,7 +261,9 @@ class RdaPlanner:
         return {'print_time': False, 'error_on_fail': False, 'proxqp': {'eps_abs': 1e-6}}
 
     def _build_primal(self) -> None:
-        """min tracking + inputs - eta sum d + rho_I/2 sum sigma^2 + rho_H/2 sum ||H_lin + zeta||^2
+        """Build the QP of the trajectory step.
+
+        min tracking + inputs - eta sum d + rho_I/2 sum sigma^2 + rho_H/2 sum ||H_lin + zeta||^2
         over states, inputs, d and sigma >= [y - I]_+, subject to the linearised dynamics.
 
         lambda enters I and H only through A^T lambda (the separating normal n) and b^T lambda,
@@ -264,7 +273,8 @@ class RdaPlanner:
         P = self.ppack = _Pack()
         for name, shape in (('x0', (NS,)), ('u_prev', (NU,)), ('nom_x', (N + 1, NS)), ('nom_u', (N, NU)),
                             ('ref', (N + 1, NS)), ('active', (M,)), ('normal', (M, N, 2)), ('offset', (M, N)),
-                            ('support', (M, N)), ('support_rate', (M, N)), ('g_mu', (M, N, 2)), ('coupled', (M, N)), ('y', (M, N)), ('zeta', (M, N, 2))):
+                            ('support', (M, N)), ('support_rate', (M, N)), ('g_mu', (M, N, 2)), ('coupled', (M, N)),
+                            ('y', (M, N)), ('zeta', (M, N, 2))):
             P.add(name, *shape)
         W = self.wpack = _Pack()
         W.add('x', N + 1, NS)
@@ -333,15 +343,17 @@ class RdaPlanner:
     # --- obstacles ----------------------------------------------------------------------
 
     def _in_range(self, state, obstacles, ids) -> List[tuple]:
-        """(distance, key, polygon) of the nearest obstacles within the inclusion radius of the
-        car's true rectangle, nearest first, at most max_obstacles.
+        """(distance, key, polygon) of the nearest obstacles, nearest first, at most max_obstacles.
+
+        The obstacles are those within the inclusion radius of the car's true rectangle.
         """
         footprint = self.vehicle.footprint(state[0], state[1], state[3])
         reach = self.inclusion_radius
         packed = self._obstacles.update(obstacles, ids)
         found = []
         for key, obstacle, poly in zip(ids, obstacles, packed.polygons):
-            if np.hypot(*(obstacle.centroid - state[:2])) - obstacle.bounding_radius > reach + self.vehicle.footprint_radius:
+            if (np.hypot(*(obstacle.centroid - state[:2])) - obstacle.bounding_radius
+                    > reach + self.vehicle.footprint_radius):
                 continue
             distance = polygon_distance(footprint, poly)
             if distance <= reach:
@@ -352,9 +364,10 @@ class RdaPlanner:
     # --- the reference ------------------------------------------------------------------
 
     def _update_global_path(self, state, goal, obstacles, now) -> None:
-        """With reference 'global': the A* path from the car to the goal around all obstacles in
-        view (the expert's search), searched again every global_replan_period and on a new
-        goal. None when no search finds one; the Dubins curve then stands in.
+        """With reference 'global': the A* path from the car to the goal around all obstacles in view.
+
+        The search is the expert's, run again every global_replan_period and on a new goal. None
+        when no search finds one; the Dubins curve then stands in.
         """
         p = self.params
         if p.reference != 'global':
@@ -381,10 +394,11 @@ class RdaPlanner:
         self._global_goal, self._global_time = goal.copy(), now
 
     def _with_approach(self, path, goal, obstacles, inflation) -> np.ndarray:
-        """The path with its last stretch (up to global_approach long) replaced by a turn and a
-        straight into the goal, from its farthest point whence that stays `inflation` clear of
-        the obstacles and is no detour: the smoothed grid path may end in a corner tighter than
-        the car can turn, and the car would then pass the goal aside.
+        """Return the path with its last stretch replaced by a turn and a straight into the goal.
+
+        The stretch is up to global_approach long, from the path's farthest point whence that
+        stays `inflation` clear of the obstacles and is no detour: the smoothed grid path may end
+        in a corner tighter than the car can turn, and the car would then pass the goal aside.
         """
         p = self.params
         radius = p.radius_factor * self.vehicle.min_turning_radius
@@ -404,8 +418,10 @@ class RdaPlanner:
         return path
 
     def _reference_path(self, pose, goal, t0) -> Plan:
-        """The plan from `pose` on to the goal: along the global path from its point nearest the
-        pose (headings its tangents), else along the Dubins curve.
+        """Return the plan from `pose` on to the goal.
+
+        It runs along the global path from its point nearest the pose (headings its tangents),
+        else along the Dubins curve.
         """
         p = self.params
         if self._global_path is None:
@@ -422,8 +438,9 @@ class RdaPlanner:
         return Plan(times, poses, speeds)
 
     def _reference(self, state, goal, now) -> np.ndarray:
-        """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the
-        goal; headings unwrapped near the car's own, so the cost sees the short way round.
+        """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the goal.
+
+        Headings are unwrapped near the car's own, so the cost sees the short way round.
         """
         ref = self._reference_path([state[0], state[1], state[3]], goal, now).sample(now, self.N, self.params.dt)
         ref[:, 3] = state[3] + np.unwrap(wrap_angle(ref[:, 3] - state[3]))
@@ -502,13 +519,15 @@ class RdaPlanner:
         return plan
 
     def _shift_index(self, now: float, then: float) -> np.ndarray:
-        """Indices that move a horizon solved at `then` to `now` (the last step repeated)."""
+        """Return the indices that move a horizon solved at `then` to `now` (the last step repeated)."""
         steps = max(0, int(round((now - then) / self.params.dt)))
         return np.minimum(np.arange(self.N) + steps, self.N - 1)
 
     def _nominal(self, state, ref, now):
-        """Where the dynamics are linearised: the previous solution moved on to now (its last
-        input held), else a roll-out of the reference speeds with zero steering.
+        """Where the dynamics are linearised.
+
+        The previous solution moved on to now (its last input held), else a roll-out of the
+        reference speeds with zero steering.
         """
         p, N, veh = self.params, self.N, self.vehicle
         age = int(round((now - self._last_time) / p.dt)) if self._nominal_states is not None else -1
@@ -527,12 +546,13 @@ class RdaPlanner:
         return X, U
 
     def _obstacle_step(self, X, polygons) -> dict:
-        """Each obstacle's dual subproblem, solved in closed form at the trajectory X: the
-        (lambda, mu) that maximise the OBCA bound lambda^T (A p - b) - mu^T g subject to H = 0 and
-        ||A^T lambda|| <= 1. For a unit direction n = A^T lambda the bound is the separation of
-        the two polygons along n, min_car n.v - max_obstacle n.u; the best n is the closest-point
-        direction when they are apart (the bound is then the exact distance), else the
-        least-penetrating facet normal. Obstacles are independent: parallelisable.
+        """Each obstacle's dual subproblem, solved in closed form at the trajectory X.
+
+        The (lambda, mu) that maximise the OBCA bound lambda^T (A p - b) - mu^T g subject to
+        H = 0 and ||A^T lambda|| <= 1. For a unit direction n = A^T lambda the bound is the
+        separation of the two polygons along n, min_car n.v - max_obstacle n.u; the best n is the
+        closest-point direction when they are apart (the bound is then the exact distance), else
+        the least-penetrating facet normal. Obstacles are independent: parallelisable.
 
         Returns per (obstacle, step): normal n = A^T lambda, offset b^T lambda = max_u n.u,
         support g^T mu (so that I = n.p - offset - support - d), its rate as the car turns
@@ -597,16 +617,17 @@ class RdaPlanner:
 
     @staticmethod
     def _constraints(X, d, duals, X_dual):
-        """I (M, N) and H (M, N, 2) at the trajectory X with the duals of the obstacle step
-        (taken at X_dual).
+        """I (M, N) and H (M, N, 2) at the trajectory X.
+
+        The duals are those of the obstacle step (taken at X_dual).
         """
         pos, theta = X[1:, :2], X[1:, 3]
         n = duals['normal']
-        I = (np.einsum('mtk,tk->mt', n, pos) - duals['offset'] - duals['support']
-             - duals['support_rate'] * (theta - X_dual[1:, 3])[None, :] - d[None, :])
+        distance = (np.einsum('mtk,tk->mt', n, pos) - duals['offset'] - duals['support']
+                    - duals['support_rate'] * (theta - X_dual[1:, 3])[None, :] - d[None, :])
         c, s = np.cos(theta), np.sin(theta)
         rotated = np.stack([c * n[..., 0] + s * n[..., 1], -s * n[..., 0] + c * n[..., 1]], axis=-1)
-        return I, duals['g_mu'] + rotated
+        return distance, duals['g_mu'] + rotated
 
     def _clearance(self, X, polygons) -> float:
         if not polygons:
@@ -615,7 +636,7 @@ class RdaPlanner:
                    for x, yy, _, th in X[1:] for poly in polygons)
 
     def _timed(self, X, goal, now) -> Plan:
-        """The horizon as poses at now + k dt, then (plan_tail) the Dubins path on to the goal."""
+        """Return the horizon as poses at now + k dt, then (plan_tail) the Dubins path on to the goal."""
         times = now + self.params.dt * np.arange(self.N + 1)
         poses = np.column_stack([X[:, 0], X[:, 1], wrap_angle(X[:, 3])])
         speeds = X[:, 2].copy()
@@ -628,8 +649,9 @@ class RdaPlanner:
         return Plan(times, poses, speeds)
 
     def _failed(self, state, now, reason, start) -> RdaResult:
-        """The last good plan (its times are absolute, so a controller reads it shifted to now);
-        with none, a plan that holds the current pose: stop.
+        """Return the last good plan; with none, a plan that holds the current pose: stop.
+
+        The last good plan's times are absolute, so a controller reads it shifted to now.
         """
         elapsed = time.perf_counter() - start
         last = self._last_good
@@ -640,13 +662,15 @@ class RdaPlanner:
                            reason=reason, reference=last.reference)
         pose = state[[0, 1, 3]] if np.all(np.isfinite(state)) else np.zeros(3)
         still = np.tile(np.nan_to_num(state), (self.N + 1, 1))
-        return RdaResult(plan=Plan.hold(pose, now if math.isfinite(now) else 0.0), states=still, status=FAILED, iterations=0, solve_time=elapsed, residual=math.inf,
-                       min_clearance=math.nan, obstacles=0, fallback=True, reason=reason)
+        return RdaResult(plan=Plan.hold(pose, now if math.isfinite(now) else 0.0), states=still, status=FAILED,
+                         iterations=0, solve_time=elapsed, residual=math.inf,
+                         min_clearance=math.nan, obstacles=0, fallback=True, reason=reason)
 
 
 class ClosedLoopRda:
-    """The planner interface of nmpcb_evaluation.closed_loop: `(state, goal, obstacles, t)` -> a
-    Plan. Counts the solve statuses for the benchmarks.
+    """The planner interface of nmpcb_evaluation.closed_loop: `(state, goal, obstacles, t)` -> a Plan.
+
+    Counts the solve statuses for the benchmarks.
     """
 
     def __init__(self, vehicle: VehicleParams, params: RdaParams = RdaParams()):

@@ -40,10 +40,11 @@ def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarra
 
 def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence[Obstacle],
               bounds: Sequence[float], params: SearchParams, turn_radius: float = 0.0) -> Optional[np.ndarray]:
-    """A* from the start pose [x, y, theta] to the goal position over bounds [x_min, y_min,
-    x_max, y_max] on the clearance-weighted grid; world points (K, 2) or None. The two circles
-    of `turn_radius` tangent to the start heading are blocked too: the car cannot reach their
-    insides going forward, so the path leaves the start the way it can.
+    """Run A* from the start pose [x, y, theta] to the goal position on the clearance-weighted grid.
+
+    The grid covers bounds [x_min, y_min, x_max, y_max]; world points (K, 2) or None. The two
+    circles of `turn_radius` tangent to the start heading are blocked too: the car cannot reach
+    their insides going forward, so the path leaves the start the way it can.
     """
     x0, y0, x1, y1 = bounds
     res = params.resolution
@@ -111,7 +112,7 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
 
 
 def smooth_path(points: np.ndarray, window: float, step: float) -> np.ndarray:
-    """Moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
+    """Take a moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
     dense = _resample(points, step)
     half = max(int(round(window / step / 2)), 1)
     padded = np.vstack([np.repeat(dense[:1], half, axis=0), dense, np.repeat(dense[-1:], half, axis=0)])

@@ -1,5 +1,7 @@
-"""Training of the Neural Dubins model: Adam, MSE, held-out test loss, early stopping,
-resumable checkpoints, a progress line, a loss-curve PNG.
+"""Training of the Neural Dubins model.
+
+Adam, MSE, held-out test loss, early stopping, resumable checkpoints, a progress line, a
+loss-curve PNG.
 
 The run folder holds `last.pt` (model, optimiser, history: what a rerun continues from),
 `best.pt` (the best test loss so far), `loss.png` and `summary.json`.
@@ -43,8 +45,10 @@ class TrainParams:
 
 
 class Examples:
-    """A split as padded tensors: reference (N, K, 4), grid (N, C, C), goal (N, 4),
-    path and targets (N, T, 4), mask (N, T), length (N,), scene length D (N,) in metres.
+    """A split as padded tensors.
+
+    reference (N, K, 4), grid (N, C, C), goal (N, 4), path and targets (N, T, 4), mask (N, T),
+    length (N,), scene length D (N,) in metres.
     """
 
     def __init__(self, items: List[dict], lengths_m: List[float]):
@@ -85,8 +89,9 @@ def load_examples(data: Path, split: str, params: TrainParams) -> Examples:
 
 
 def perturb(batch: Dict[str, torch.Tensor], params: TrainParams, generator: torch.Generator) -> Dict[str, torch.Tensor]:
-    """The batch with a smooth random offset on the path the decoder reads; the labels are
-    re-expressed from the offset pose (positions) and kept (headings).
+    """Return the batch with a smooth random offset on the path the decoder reads.
+
+    The labels are re-expressed from the offset pose (positions) and kept (headings).
     """
     path = batch['path']
     b, t, _ = path.shape
@@ -115,8 +120,10 @@ def masked_mse(prediction: torch.Tensor, targets: torch.Tensor, mask: torch.Tens
 
 
 def evaluate(model: NeuralDubinsModel, examples: Examples, params: TrainParams) -> Dict[str, float]:
-    """Test loss, mean target position error in metres (at each instance's own scale) and mean
-    heading error in degrees, over every tick.
+    """Test loss, mean target position error and mean heading error, over every tick.
+
+    The position error is in metres (at each instance's own scale), the heading error in
+    degrees.
     """
     model.eval()
     total, weight, position, heading = 0.0, 0, 0.0, 0.0
@@ -128,7 +135,8 @@ def evaluate(model: NeuralDubinsModel, examples: Examples, params: TrainParams) 
             total += float(masked_mse(out, b['targets'], b['mask'])) * n
             weight += n
             metres = params.encoding.lookahead * b['scene_length'][:, None]
-            position += float((torch.linalg.norm(out[..., :2] - b['targets'][..., :2], dim=2) * metres)[b['mask']].sum())
+            position += float((torch.linalg.norm(out[..., :2] - b['targets'][..., :2], dim=2)
+                               * metres)[b['mask']].sum())
             angle = torch.atan2(out[..., 3], out[..., 2]) - torch.atan2(b['targets'][..., 3], b['targets'][..., 2])
             heading += float(torch.atan2(torch.sin(angle), torch.cos(angle)).abs()[b['mask']].sum())
     return {'loss': total / weight, 'position_error_m': position / weight,
