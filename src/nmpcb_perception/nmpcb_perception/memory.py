@@ -39,8 +39,10 @@ KEEP, SEEN, FREE = 0, 1, 2
 
 
 class TrackedPolygon:
-    """One obstacle polygon in odom (vertices counter-clockwise), its stable id, and the newest
-    time one of its returns was seen. `.polygon` is the shared ConvexPolygon (A, b, distances).
+    """One obstacle polygon in odom (vertices counter-clockwise), its stable id, and when last seen.
+
+    The time is the newest one at which one of its returns was seen. `.polygon` is the shared
+    ConvexPolygon (A, b, distances).
     """
 
     __slots__ = ('id', 'vertices', 'last_seen', '__dict__')
@@ -73,8 +75,9 @@ class Obstacles:
 
 @dataclass
 class _Tracks:
-    """The remembered state, in odom: returns grouped by obstacle (ordered along its line), and
-    each obstacle's id and polygon.
+    """The remembered state, in odom.
+
+    Returns grouped by obstacle (ordered along its line), and each obstacle's id and polygon.
     """
 
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -134,8 +137,9 @@ def group_bearing_span(points: np.ndarray, owner: np.ndarray, count: int) -> Tup
 
 
 def classify_points(points: np.ndarray, view: ScanView, reobserve: float) -> Tuple[np.ndarray, np.ndarray]:
-    """What the scan says about each remembered return (laser frame): KEEP, SEEN or FREE, and for
-    SEEN ones the piece of the new return on the same surface (-1 otherwise).
+    """Classify what the scan says about each remembered return (laser frame): KEEP, SEEN or FREE.
+
+    For SEEN ones, also the piece of the new return on the same surface (-1 otherwise).
     """
     status = np.full(len(points), KEEP)
     rho = np.hypot(*points.T)
@@ -174,9 +178,10 @@ def classify_points(points: np.ndarray, view: ScanView, reobserve: float) -> Tup
 
 
 def crosses_free_space(h: np.ndarray, vertices: Ragged, view: ScanView) -> np.ndarray:
-    """For each polygon (laser frame; size 0: none, never crossing), whether a beam of the scan
-    passes through it before its return (for a no-return beam: within range_max), or the sensor
-    sits inside it.
+    """For each polygon, whether a beam of the scan passes through it before its return.
+
+    Polygons are in the laser frame (size 0: none, never crossing); a no-return beam counts
+    within range_max. True too where the sensor sits inside the polygon.
     """
     crossed = np.zeros(len(vertices), dtype=bool)
     real = np.flatnonzero(vertices.size > 0)
@@ -220,9 +225,10 @@ class ObstacleMemory:
 
     def build(self, points: np.ndarray, owner: np.ndarray, count: int, view: ScanView,
               source: Optional[np.ndarray] = None) -> Shapes:
-        """Polygons of groups of returns (laser frame, contiguous and owner-sorted): the band
-        behind each group's returns, clipped to the cone of their bearings widened by half a
-        beam spacing, so that no neighbouring beam enters it.
+        """Polygons of groups of returns (laser frame, contiguous and owner-sorted).
+
+        Each is the band behind its group's returns, clipped to the cone of their bearings
+        widened by half a beam spacing, so that no neighbouring beam enters it.
 
         A return that its group's polygon would leave far away (see `stray`) and that has a
         source id (>= 0 in `source`) gets a polygon of its own, appended after the groups'; the
@@ -255,8 +261,9 @@ class ObstacleMemory:
 
     @staticmethod
     def _lone_returns(points: np.ndarray, stray: np.ndarray, source: Optional[np.ndarray]):
-        """Source ids and points of the stray returns that get a polygon of their own, one each
-        (a return shared by two pieces may be stray in both).
+        """Source ids and points of the stray returns that get a polygon of their own, one each.
+
+        A return shared by two pieces may be stray in both.
         """
         if source is None:
             return np.zeros(0, dtype=int), np.zeros((0, 2))
@@ -266,8 +273,9 @@ class ObstacleMemory:
 
     def update(self, points: np.ndarray, owner: np.ndarray, count: int, view: ScanView,
                laser: np.ndarray, robot_xy: np.ndarray, stamp: float) -> Obstacles:
-        """Fold this scan's straight pieces (returns in the laser frame, grouped by piece in beam
-        order) into the memory, and return every obstacle polygon.
+        """Fold this scan's straight pieces into the memory, and return every obstacle polygon.
+
+        The pieces are returns in the laser frame, grouped by piece in beam order.
         """
         tracks = self._tracks
         rotation = _rotation(laser[2])
@@ -370,8 +378,9 @@ class ObstacleMemory:
         return obstacles
 
     def _inherited_ids(self, track_ids, vote_track, vote_piece, votes, count) -> np.ndarray:
-        """Each new piece's id: that of the remembered track it saw most of, most votes first,
-        each track passing its id to one piece; new ids for the rest.
+        """Each new piece's id: that of the remembered track it saw most of, most votes first.
+
+        Each track passes its id to one piece; new ids for the rest.
         """
         piece_id = np.full(count, -1)
         has_heir = set()
@@ -397,6 +406,7 @@ class ObstacleMemory:
     @staticmethod
     def _choose_joins(join_piece, join_run, join_ok, count, run_count):
         """Each piece and each run joins at most once: the closest pairs first (they come sorted).
+
         Returns, per piece, its join's index (-1: none), and per run whether it joined.
         """
         joined_piece = np.full(count, -1)
@@ -410,8 +420,10 @@ class ObstacleMemory:
     @staticmethod
     def _join_candidates(points, p_start, p_size, run_points, r_start, r_size, run_track,
                          vote_track, vote_piece, view: ScanView) -> Tuple[np.ndarray, np.ndarray]:
-        """(run, piece) pairs worth joining, closest first: the piece saw part of the run's
-        track, and an end of one lies within a neighbour gap of an end of the other.
+        """(run, piece) pairs worth joining, closest first.
+
+        The piece saw part of the run's track, and an end of one lies within a neighbour gap of
+        an end of the other.
         """
         none = np.zeros(0, dtype=int)
         if not len(vote_track) or not len(r_start):

@@ -37,8 +37,10 @@ class PoseBuffer:
         self._stamps.clear()
 
     def add(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
-        """Buffer one pose; returns why it was refused, or None. Time going back by more than the
-        buffer (a bag restarted, a sim reset) starts the buffer afresh.
+        """Buffer one pose; returns why it was refused, or None.
+
+        Time going back by more than the buffer (a bag restarted, a sim reset) starts the buffer
+        afresh.
         """
         if not all(math.isfinite(v) for v in (stamp, x, y, yaw)):
             return ODOM_NON_FINITE
@@ -83,7 +85,7 @@ class PoseBuffer:
 
 
 def compose(pose: np.ndarray, offset: Tuple[float, float, float]) -> np.ndarray:
-    """The pose `offset` (x, y, yaw) given in the frame of `pose`, expressed in pose's parent."""
+    """Return the pose `offset` (x, y, yaw) given in the frame of `pose`, expressed in pose's parent."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     return np.array([pose[0] + c * offset[0] - s * offset[1], pose[1] + s * offset[0] + c * offset[1],
                      float(wrap_angle(pose[2] + offset[2]))])

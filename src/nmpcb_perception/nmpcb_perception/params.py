@@ -41,7 +41,8 @@ class PerceptionParams:
                                               ' (dropouts)')
 
     # Persistence.
-    persistence_time: float = param(5.0, 's', 'how long an obstacle is kept after it was last seen (out of view or occluded)')
+    persistence_time: float = param(5.0, 's',
+                                    'how long an obstacle is kept after it was last seen (out of view or occluded)')
     persistence_radius: float = param(10.0, 'm', 'remembered obstacles farther than this from the robot are forgotten')
     min_remembered_returns: int = param(3, '',
                                         'an obstacle out of view is remembered only while at least this many of its '

@@ -1,5 +1,7 @@
 """LaserScan + odometry -> convex obstacle polygons in odom: the whole perception core.
 
+Usage:
+
     core = ScanToPolygons(PerceptionParams())
     core.add_odometry(stamp, x, y, yaw)
     result = core.process(LaserScanData(...))
@@ -57,8 +59,9 @@ class ScanToPolygons:
         return self.poses.pose_at(stamp)
 
     def process(self, scan: LaserScanData) -> ScanResult:
-        """The obstacle polygons after this scan (the scan's own, and those remembered), or the
-        reason the scan was refused.
+        """Return the obstacle polygons after this scan, or the reason the scan was refused.
+
+        The polygons are the scan's own, and those remembered.
         """
         p = self.params
         problem = scan_problem(scan, p.laser_frame)
@@ -132,5 +135,5 @@ def distances_to(vertices: Ragged, point: np.ndarray) -> np.ndarray:
 
 
 def nearest(vertices: Ragged, point: np.ndarray, limit: int) -> List[int]:
-    """Indices of the `limit` polygons nearest to a point, nearest first."""
+    """Return the indices of the `limit` polygons nearest to a point, nearest first."""
     return np.argsort(distances_to(vertices, point), kind='stable')[:limit].tolist()

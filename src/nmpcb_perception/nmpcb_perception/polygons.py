@@ -27,8 +27,9 @@ _DUPLICATE = 1e-7   # m; vertices closer than this are one
 
 
 class Ragged:
-    """The vertices of many polygons in one array: polygon k is flat[start[k]:start[k] + size[k]]
-    (size 0: no polygon).
+    """The vertices of many polygons in one array.
+
+    Polygon k is flat[start[k]:start[k] + size[k]] (size 0: no polygon).
     """
 
     def __init__(self, flat: np.ndarray, size: np.ndarray):
@@ -54,7 +55,7 @@ class Ragged:
         return Ragged(np.vstack([self.flat, other.flat]), np.concatenate([self.size, other.size]))
 
     def mapped(self, rotation: np.ndarray, shift: np.ndarray) -> 'Ragged':
-        """The polygons moved by y -> rotation y + shift."""
+        """Return the polygons moved by y -> rotation y + shift."""
         return Ragged(self.flat @ rotation.T + shift, self.size)
 
     def polygon(self, k: int) -> np.ndarray:
@@ -102,9 +103,10 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
 
 
 def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Sutherland-Hodgman: clip convex polygons (K, N, 2), padded by repeating vertices, to
-    a . y <= b. Returns the clipped polygons (K, 2N, 2), padded the same way, and whether any
-    part of each was left.
+    """Sutherland-Hodgman: clip convex polygons (K, N, 2), padded by repeating vertices, to a . y <= b.
+
+    Returns the clipped polygons (K, 2N, 2), padded the same way, and whether any part of each
+    was left.
     """
     side = poly[..., 0] * halfplane[:, None, 0] + poly[..., 1] * halfplane[:, None, 1] - halfplane[:, None, 2]
     inside = side <= 0
@@ -131,8 +133,9 @@ def _distinct(poly: np.ndarray, alive: np.ndarray) -> np.ndarray:
 
 
 def ray_entry(h: np.ndarray, directions: np.ndarray, shrink: float = 0.0) -> np.ndarray:
-    """Distance from the origin along each unit direction (M, 2) at which it enters polygon
-    h (M, 6, 3) shrunk by `shrink` (inf where it misses; 0 where the origin is inside).
+    """Distance from the origin along each unit direction (M, 2) at which it enters polygon h.
+
+    h is (M, 6, 3), shrunk by `shrink` (inf where it misses; 0 where the origin is inside).
     """
     a_d = h[..., 0] * directions[:, None, 0] + h[..., 1] * directions[:, None, 1]
     b = h[..., 2] - shrink

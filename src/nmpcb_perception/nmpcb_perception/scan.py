@@ -31,7 +31,7 @@ def normalise_frame(frame_id: str) -> str:
 
 
 def scan_problem(scan: LaserScanData, laser_frame: str) -> Optional[str]:
-    """The reason this scan cannot be used at all, or None."""
+    """Return the reason this scan cannot be used at all, or None."""
     if normalise_frame(scan.frame_id) != normalise_frame(laser_frame):
         return WRONG_FRAME
     if len(scan.ranges) == 0:

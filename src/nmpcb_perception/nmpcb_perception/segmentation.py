@@ -28,9 +28,11 @@ def breakpoint_threshold(ranges: np.ndarray, bearing_gaps: np.ndarray, floor: fl
 
 def cluster_starts(points: np.ndarray, ranges: np.ndarray, bearings: np.ndarray,
                    apart: np.ndarray, floor: float, min_incidence: float) -> np.ndarray:
-    """Index of the first return of each object. points (N, 2) in the laser frame, in beam
-    order; apart (N-1,) marks neighbour pairs that no surface may join whatever their gap (a
-    beam between them saw through, or too many beams between them gave nothing).
+    """Index of the first return of each object.
+
+    points (N, 2) in the laser frame, in beam order; apart (N-1,) marks neighbour pairs that no
+    surface may join whatever their gap (a beam between them saw through, or too many beams
+    between them gave nothing).
     """
     if len(points) == 0:
         return np.zeros(0, dtype=int)
@@ -42,7 +44,7 @@ def cluster_starts(points: np.ndarray, ranges: np.ndarray, bearings: np.ndarray,
 
 
 def expand_ranges(first: np.ndarray, last: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Indices first[k]..last[k] (inclusive) of every range, concatenated, and each one's range."""
+    """Return indices first[k]..last[k] (inclusive) of every range, concatenated, and each one's range."""
     counts = last - first + 1
     owner = np.repeat(np.arange(len(first)), counts)
     offsets = np.cumsum(counts) - counts
@@ -62,6 +64,7 @@ class LineFit(NamedTuple):
 
 def line_fit(points: np.ndarray, owner: np.ndarray, count: int) -> LineFit:
     """Least-squares line of each group of points (groups contiguous and sorted by owner).
+
     A lone point (or coincident points) gets the radial direction as its normal.
     """
     sizes = np.bincount(owner, minlength=count)
@@ -94,8 +97,9 @@ class _Chain:
         self.prefix = np.vstack([np.zeros(5), np.cumsum(moments, axis=0)])
 
     def spread(self, first: np.ndarray, last: np.ndarray):
-        """Width across its least-squares line of each range first..last (inclusive), with the
-        gathered indices and their range.
+        """Width across its least-squares line of each range first..last (inclusive).
+
+        It comes with the gathered indices and their range.
         """
         count = last - first + 1
         m = (self.prefix[last + 1] - self.prefix[first]) / count[:, None]
@@ -109,8 +113,9 @@ class _Chain:
 
 
 def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tuple[np.ndarray, np.ndarray]:
-    """Straight pieces (first, last inclusive indices into points) of the chains that begin at
-    `starts`. Neighbouring pieces share their end return, so a corner belongs to both sides.
+    """Straight pieces (first, last inclusive indices into points) of the chains that begin at `starts`.
+
+    Neighbouring pieces share their end return, so a corner belongs to both sides.
     """
     n = len(points)
     if n == 0:

@@ -47,7 +47,7 @@ class ScanView:
                                     self.min_incidence)
 
     def beam_windows(self, lo: np.ndarray, hi: np.ndarray):
-        """The beams whose bearings lie within [lo, hi] (hi - lo < 2 pi), as (owner, beam) pairs."""
+        """Return the beams whose bearings lie within [lo, hi] (hi - lo < 2 pi), as (owner, beam) pairs."""
         rel_lo = np.mod(lo - self.angle_min, 2 * math.pi)
         rel_hi = rel_lo + (hi - lo)
         owners, beams = [], []
