@@ -1,5 +1,6 @@
-"""The simulator's worlds: embedded scenarios by name, scenario files, and seeded generators
-of the paper's square and of our line (the format: nmpcb_common.scenario).
+"""The simulator's worlds: embedded scenarios by name, scenario files, and seeded generators.
+
+The generators are of the paper's square and of our line (the format: nmpcb_common.scenario).
 """
 from __future__ import annotations
 
@@ -68,8 +69,10 @@ def _place(rng, sample_centre, count, radii, min_gap, endpoint_clearance, start,
 
 
 def generate_square(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
-    """The paper's square: 50 m x 50 m, start and goal boxes at opposite corners, 4-6 obstacles
-    of which part are uniform over the square and the rest in a narrow diagonal corridor.
+    """Generate the paper's square: 50 m x 50 m, start and goal boxes at opposite corners.
+
+    It has 4-6 obstacles of which part are uniform over the square and the rest in a narrow
+    diagonal corridor.
     """
     rng = np.random.default_rng(seed)
     s = params.scale
@@ -100,8 +103,9 @@ def generate_square(seed: int, params: GeneratorParams = GeneratorParams()) -> S
 
 
 def generate_line(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
-    """Ours (the paper does not define it): start and goal at the ends of a straight 40 m line,
-    4-6 obstacles along it with lateral jitter so that the car must weave.
+    """Ours (the paper does not define it): start and goal at the ends of a straight 40 m line.
+
+    It has 4-6 obstacles along it with lateral jitter so that the car must weave.
     """
     rng = np.random.default_rng(seed)
     s = params.scale

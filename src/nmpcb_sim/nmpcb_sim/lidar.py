@@ -80,9 +80,11 @@ def _hit_circle(origin: np.ndarray, directions: np.ndarray, circle: Circle) -> n
 
 def cast_rays(origin: np.ndarray, first_angle: float, increment: float, beams: int,
               obstacles: Sequence[Obstacle], max_range: float = np.inf) -> np.ndarray:
-    """Distance from origin to the first obstacle hit along each of `beams` evenly spaced
-    bearings (inf: none). Each obstacle is only tested against the beams inside its angular
-    span, and obstacles beyond max_range not at all: a 720-beam scan stays under a millisecond.
+    """Distance from origin to the first obstacle hit along each of `beams` evenly spaced bearings.
+
+    The distance is inf where none is hit. Each obstacle is only tested against the beams inside
+    its angular span, and obstacles beyond max_range not at all: a 720-beam scan stays under a
+    millisecond.
     """
     hits = np.full(beams, np.inf)
     for obstacle in obstacles:
@@ -136,7 +138,7 @@ class Lidar:
         return ranges.astype(np.float32)
 
     def scan_data(self, base_pose: np.ndarray, obstacles: Sequence[Obstacle], stamp: float) -> LaserScanData:
-        """The scan at `stamp` (seconds) for the car's base_link pose [x, y, theta]."""
+        """Return the scan at `stamp` (seconds) for the car's base_link pose [x, y, theta]."""
         p = self.params
         return LaserScanData(stamp=stamp, frame_id=p.frame_id, angle_min=p.angle_min,
                              angle_increment=p.angle_increment, range_min=p.range_min, range_max=p.range_max,

@@ -120,7 +120,7 @@ class AckermannSim(Node):
         self._publish_status()
 
     def _on_load_scenario(self, msg: String) -> None:
-        """A new scenario (embedded name or YAML path) while running: for soak tests and demos."""
+        """Load a new scenario (embedded name or YAML path) while running: for soak tests and demos."""
         try:
             self._load(load_scenario(msg.data))
         except ScenarioError as err:
@@ -187,8 +187,10 @@ class AckermannSim(Node):
             self.obstacles_pub.publish(markers)
 
     def _publish_goal(self, scenario) -> None:
-        """The scenario's goal on goal_pose: in simulation the sim is the user. Latched, and
-        repeated with the status, so that volatile subscribers (RViz-style) get it too.
+        """Publish the scenario's goal on goal_pose: in simulation the sim is the user.
+
+        Latched, and repeated with the status, so that volatile subscribers (RViz-style) get it
+        too.
         """
         goal = PoseStamped()
         goal.header.stamp = self._stamp()

@@ -69,7 +69,7 @@ class Simulator:
         return self.vehicle.footprint(x, y, theta)
 
     def command(self, speed: float, yaw_rate: float) -> None:
-        """A driver command. Non-finite or out-of-range values are rejected and the car brakes."""
+        """Take a driver command. Non-finite or out-of-range values are rejected and the car brakes."""
         v = self.vehicle
         tol = self.params.speed_tolerance
         if not (math.isfinite(speed) and math.isfinite(yaw_rate)):
