@@ -14,6 +14,7 @@ setup(
     zip_safe=False,
     maintainer='nmpcb developers',
     maintainer_email='nmpcb@example.com',
-    description='The in-process closed loop, the benchmarks, expert data generation and the integration-test harness of nmpcb',
+    description=('The in-process closed loop, the benchmarks, expert data generation and the integration-test harness '
+                 'of nmpcb'),
     license='Apache-2.0',
 )

@@ -35,8 +35,9 @@ Planner = Callable[[np.ndarray, np.ndarray, list, float], Plan]
 
 @dataclass
 class DubinsPlanner:
-    """The obstacle-unaware baseline: the shortest Dubins path from the current pose to the goal,
-    at a cruise speed, slowing to a stop at the goal.
+    """The obstacle-unaware baseline: the shortest Dubins path from the current pose to the goal.
+
+    It runs at a cruise speed, slowing to a stop at the goal.
     """
 
     vehicle: VehicleParams
@@ -54,9 +55,11 @@ class DubinsPlanner:
 
 
 class SimulatedPerception:
-    """The obstacles as the car perceives them: each control step, a scan of the simulated LiDAR
-    at the car's true pose goes through the perception core (what the node graph does at the
-    scan rate). Call with the Simulator; returns (polygons, their stable ids).
+    """The obstacles as the car perceives them.
+
+    Each control step, a scan of the simulated LiDAR at the car's true pose goes through the
+    perception core (what the node graph does at the scan rate). Call with the Simulator;
+    returns (polygons, their stable ids).
     """
 
     def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0):
@@ -97,10 +100,12 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
                     command_delay: float = 0.0, deadline_trips: Collection[int] = (),
                     perception: Optional[SimulatedPerception] = None,
                     commands_stop_at: Optional[int] = None) -> RunRecord:
-    """One run to its end. Planner and controller get the scenario's true obstacles, or with
-    `perception` what it perceives each step. From step `commands_stop_at` on no command is
-    sent (a crashed controller): the sim's watchdog brakes the car, and the run ends when it
-    stands still (outcome `running`) or at an end state.
+    """One run to its end.
+
+    Planner and controller get the scenario's true obstacles, or with `perception` what it
+    perceives each step. From step `commands_stop_at` on no command is sent (a crashed
+    controller): the sim's watchdog brakes the car, and the run ends when it stands still
+    (outcome `running`) or at an end state.
     """
     if not 0.0 <= command_delay < controller.params.dt:
         raise ValueError('command_delay must lie in [0, dt)')

@@ -45,9 +45,10 @@ class ExpertParams:
     min_clearance: float = 0.5         # keep only runs whose footprint stays this clear [m]
 
     def scaled(self, scale: float, cruise_speed: float) -> 'ExpertParams':
-        """The same expert for a world (and car) `scale` times the paper's, driving at
-        `cruise_speed`: every length scaled, the speed floor and lateral acceleration with the
-        cruise speed (the same profile in the car's own terms).
+        """Return the same expert for a world (and car) `scale` times the paper's.
+
+        It drives at `cruise_speed`: every length scaled, the speed floor and lateral
+        acceleration with the cruise speed (the same profile in the car's own terms).
         """
         speed_ratio = cruise_speed / self.cruise_speed
         s = self.search
@@ -115,8 +116,10 @@ def track(scenario: Scenario, vehicle: VehicleParams, path: np.ndarray,
 
 def expert_trajectory(scenario: Scenario, vehicle: VehicleParams,
                       params: ExpertParams = ExpertParams()) -> ExpertResult:
-    """The first kept run over the inflations (`inflation`, then `retry_inflations`): a path
-    through a tight gap that the car's swinging front cannot make is retried with a wider berth.
+    """Return the first kept run over the inflations (`inflation`, then `retry_inflations`).
+
+    A path through a tight gap that the car's swinging front cannot make is retried with a
+    wider berth.
     """
     result = ExpertResult(None, 'no_path', float('nan'))
     search = params.search

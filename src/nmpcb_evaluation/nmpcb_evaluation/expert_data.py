@@ -1,5 +1,7 @@
-"""Expert data for the Neural Dubins model: seeded scenario instances with expert trajectories,
-written in shards (the format: nmpcb_planner.dataset) that a rerun skips, generated in parallel.
+"""Expert data for the Neural Dubins model: seeded scenario instances with expert trajectories.
+
+They are written in shards (the format: nmpcb_planner.dataset) that a rerun skips, generated in
+parallel.
 
 Pure numpy (no torch). A shard is `<out>/<split>/shard_<k>.npz` holding, for every kept
 instance, the scenario as JSON (start, goal, obstacles, bounds) and its expert trajectory
@@ -85,8 +87,9 @@ def _interrupt(signum, frame):
 
 
 def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
-    """The shards not yet on disk, as (out, split, index, count, params), the splits
-    interleaved so that a run stopped early still has both.
+    """Return the shards not yet on disk, as (out, split, index, count, params).
+
+    The splits are interleaved so that a run stopped early still has both.
     """
     jobs = []
     for split in ('train', 'test'):
@@ -99,8 +102,9 @@ def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
 
 
 def generate(out: Path, params: DatasetParams = DatasetParams()) -> dict:
-    """Make every missing shard, `workers` in parallel, with a progress line; Ctrl-C stops cleanly
-    (finished shards stay, a rerun continues).
+    """Make every missing shard, `workers` in parallel, with a progress line.
+
+    Ctrl-C stops cleanly (finished shards stay, a rerun continues).
     """
     jobs = shard_jobs(out, params)
     summary = {'shards': len(jobs), 'kept': 0, 'attempted': 0, 'dropped': {}}

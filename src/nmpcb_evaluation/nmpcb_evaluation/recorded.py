@@ -1,5 +1,6 @@
-"""Recorded LiDAR (MCAP bags with sensor_msgs/LaserScan and nav_msgs/Odometry), for tests,
-benchmarks and figures, read without a ROS graph.
+"""Recorded LiDAR (MCAP bags with sensor_msgs/LaserScan and nav_msgs/Odometry).
+
+For tests, benchmarks and figures, read without a ROS graph.
 """
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""Integration-test harness: real node processes, and a probe node in the test process that
-publishes, waits for topics and asserts on what arrives.
+"""Integration-test harness: real node processes, and a probe node in the test process.
+
+The probe node publishes, waits for topics and asserts on what arrives.
 
     with Graph() as graph:
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': 'default'})
@@ -39,8 +40,9 @@ def _test_domain() -> int:
 
 
 def default_qos(topic: str) -> QoSProfile:
-    """The QoS the topic contract gives each topic; latched topics deliver their last message
-    to a late subscriber.
+    """Return the QoS the topic contract gives each topic.
+
+    Latched topics deliver their last message to a late subscriber.
     """
     if topic in _SENSOR_TOPICS:
         return SENSOR_QOS
@@ -116,9 +118,10 @@ class Graph:
     def wait_for(self, topic: str, msg_type, predicate: Callable = lambda m: True,
                  timeout: float = 10.0, qos: Optional[QoSProfile] = None,
                  since: Optional[float] = None):
-        """The first message matching predicate received after `since` (a time.monotonic()
-        value; default: now, so earlier messages never match by accident).
-        Fails with AssertionError on timeout or if a node process died.
+        """Return the first message matching predicate received after `since`.
+
+        `since` is a time.monotonic() value; default: now, so earlier messages never match by
+        accident. Fails with AssertionError on timeout or if a node process died.
         """
         since = time.monotonic() if since is None else since
         inbox = self.subscribe(topic, msg_type, qos)

@@ -1,6 +1,7 @@
-"""`nmpcb bench controller`: each formulation x solver in closed loop on seeded square and line
-scenarios at paper scale (obstacle-unaware Dubins reference), and step time against the number
-of obstacles in the OCP.
+"""`nmpcb bench controller`: each formulation x solver in closed loop, and step time.
+
+The closed loop is on seeded square and line scenarios at paper scale (obstacle-unaware Dubins
+reference); the step time is against the number of obstacles in the OCP.
 
 Times are of the whole controller step (obstacle selection, warm start, solve, checks), one
 thread per worker process; `ratio_to_ipopt_default` compares medians over the same scenarios.
@@ -67,8 +68,10 @@ def _closed_loop_job(job: Tuple[str, str, str, int]) -> dict:
 
 
 def _crowd(count: int) -> Scenario:
-    """A straight drive past `count` small circles 1.5 m apart on alternating sides, 2.9 m clear
-    of the centreline: off the path, and all of them inside the inclusion radius mid-way.
+    """Return a straight drive past `count` small circles 1.5 m apart on alternating sides.
+
+    They are 2.9 m clear of the centreline: off the path, and all of them inside the inclusion
+    radius mid-way.
     """
     obstacles = [Circle([12.0 + 1.5 * i, 3.5 if i % 2 else -3.5], 0.6) for i in range(count)]
     return Scenario(name=f'crowd_{count}', start=np.array([0.0, 0.0, 0.0]),
@@ -122,7 +125,8 @@ def run_bench(quick: bool = False, scenarios: int = 20, processes: Optional[int]
                    'failures': sum(r['failures'] for r in group),
                    'unconverged': sum(r['unconverged'] for r in group),
                    'fallbacks': sum(r['fallbacks'] for r in group), 'runs': len(group)}
-            row.update({f'solve_{k}': v for k, v in millisecond_stats([ms for r in group for ms in r['solve_ms']]).items()})
+            row.update({f'solve_{k}': v
+                        for k, v in millisecond_stats([ms for r in group for ms in r['solve_ms']]).items()})
             if s == 'ipopt_default':
                 baseline[(f, kind)] = row['median_ms']
             rows.append(row)
@@ -165,8 +169,10 @@ def _reference_planner(name: str, vehicle: VehicleParams):
 
 def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[List[str]] = None,
             command_delay: float = 0.0) -> List[dict]:
-    """One row per configuration of COMPARE_CONFIGS: step-time statistics over all steps of
-    `seeds` square scenarios, outcomes, failures (steps whose solve was not used) by reason.
+    """One row per configuration of COMPARE_CONFIGS.
+
+    Each row holds step-time statistics over all steps of `seeds` square scenarios, outcomes,
+    failures (steps whose solve was not used) by reason.
     """
     vehicle = VehicleParams()
     rows = []
@@ -201,7 +207,8 @@ def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[Lis
 
 def compare_markdown(rows: List[dict]) -> str:
     out = ['| configuration | step median / p95 / max ms | solve median / p95 / max ms | × ipopt_default | success | '
-           'collisions | min clearance m | failures (by reason) | used unconverged |', '|---|---|---|---|---|---|---|---|---|']
+           'collisions | min clearance m | failures (by reason) | used unconverged |',
+           '|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         why = ', '.join(f'{k} {v}' for k, v in sorted(r['fallbacks'].items()) if k != 'brake') or '-'
         out.append(f"| {r['config']} | {r['median_ms']:.2f} / {r['p95_ms']:.2f} / {r['max_ms']:.1f} | "

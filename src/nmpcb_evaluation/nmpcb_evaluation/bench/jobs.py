@@ -44,8 +44,10 @@ def _journalled(journal: Optional[Path]) -> Dict[str, dict]:
 
 def run_jobs(jobs: Sequence[tuple], worker: Callable[[tuple], dict], label: str,
              processes: Optional[int] = None, journal: Optional[Path] = None) -> List[dict]:
-    """The results of `worker(job)` for every job (in completion order), run in `processes`
-    workers (default: one per core), skipping and reusing the jobs `journal` already holds.
+    """Return the results of `worker(job)` for every job (in completion order).
+
+    The jobs run in `processes` workers (default: one per core), skipping and reusing the jobs
+    `journal` already holds.
     """
     journal = Path(journal) if journal else None
     done = _journalled(journal)

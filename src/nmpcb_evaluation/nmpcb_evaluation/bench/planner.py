@@ -1,11 +1,14 @@
-"""`nmpcb bench planner`: the Neural Dubins planner's time per step. Its closed loop (with MDD-I,
-beside the obstacle-unaware Dubins reference) is a row pair of `nmpcb bench tables`.
+"""`nmpcb bench planner`: the Neural Dubins planner's time per step.
+
+Its closed loop (with MDD-I, beside the obstacle-unaware Dubins reference) is a row pair of
+`nmpcb bench tables`.
 
 Step time: rasterise + network + Dubins, one torch thread, over poses along a seeded square's
 start-goal line, the obstacles new objects every step (as from perception). Two rows: the map
 unchanged (the planner reuses the CNN's feature Z, as with static obstacles) and a new map
-every step (the CNN runs every step: the worst case). Closed loop: `closed_loop.run_closed_loop` with the scenario's true
-obstacles, the paper-scale car, MDD-I at its defaults.
+every step (the CNN runs every step: the worst case). Closed loop:
+`closed_loop.run_closed_loop` with the scenario's true obstacles, the paper-scale car, MDD-I at
+its defaults.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ from nmpcb_sim.generators import generate_square
 
 
 def _fresh(obstacles):
-    """Copies of the obstacles, as a new perception message would bring them."""
+    """Return copies of the obstacles, as a new perception message would bring them."""
     return [ConvexPolygon(o.as_polygon(16).vertices) for o in obstacles]
 
 

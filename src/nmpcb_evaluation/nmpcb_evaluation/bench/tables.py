@@ -47,8 +47,8 @@ PAPER = {
     ('line', 'neural_dubins', 'mdd1'): (0.76, 5, 48, 92),
     ('line', 'neural_dubins', 'mdd2'): (0.80, 5, 93, 193),
 }
-NAMES = {'rda': 'RDA', 'rda_dubins': 'RDA on the Dubins reference', 'neural_dubins': 'Neural Dubins', 'dubins': 'Dubins (obstacle-unaware)',
-         'mdd1': 'MDD-I', 'mdd2': 'MDD-II', 'mpc_dcbf': 'MPC-DCBF'}
+NAMES = {'rda': 'RDA', 'rda_dubins': 'RDA on the Dubins reference', 'neural_dubins': 'Neural Dubins',
+         'dubins': 'Dubins (obstacle-unaware)', 'mdd1': 'MDD-I', 'mdd2': 'MDD-II', 'mpc_dcbf': 'MPC-DCBF'}
 
 
 @dataclass(frozen=True)
@@ -78,10 +78,11 @@ class Setup:
 
 
 def make_planner(name: str, setup: Setup) -> Callable:
-    """A reference planner for the closed loop, by its DESIGN.md name, set as the config sets
-    its node; the obstacle-unaware Dubins baseline drives at the Neural Dubins planner's
-    reference speed and radius, and 'rda_dubins' is RDA on that reference instead of its
-    global path.
+    """Return a reference planner for the closed loop, by its DESIGN.md name.
+
+    It is set as the config sets its node; the obstacle-unaware Dubins baseline drives at the
+    Neural Dubins planner's reference speed and radius, and 'rda_dubins' is RDA on that
+    reference instead of its global path.
     """
     vehicle, params = setup.vehicle, setup.planner
     if name == 'dubins':
@@ -107,15 +108,18 @@ _cache: Dict[tuple, tuple] = {}
 
 
 def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
-    """One closed-loop run: (planner, controller, scenario kind, seed, perceived?, config,
-    world scale of the scenario generators).
+    """One closed-loop run.
+
+    `job` is (planner, controller, scenario kind, seed, perceived?, config, world scale of the
+    scenario generators).
     """
     planner_name, formulation, kind, seed, perceived, config, scale = job
     setup = Setup.of(config)
     key = (planner_name, formulation, config)
     if key not in _cache:
         _cache[key] = (make_planner(planner_name, setup),
-                       MpcController(replace(setup.mpc, **formulations.parameter_overrides(formulation)), setup.vehicle))
+                       MpcController(replace(setup.mpc, **formulations.parameter_overrides(formulation)),
+                                     setup.vehicle))
     planner, controller = _cache[key]
     scenario = SCENARIOS[kind](EVALUATION_SEED_BASE + seed, GeneratorParams(scale=scale))
     perception = SimulatedPerception(setup.lidar, setup.perception, seed) if perceived else None
@@ -150,10 +154,12 @@ def summarise(runs: List[dict]) -> dict:
 def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
               journal: Optional[str] = None, config: str = 'sim_paper', scale: float = 1.0,
               pairs: Optional[List[str]] = None) -> list:
-    """Rows per pair and scenario kind; with `perception` the obstacles reach planner and
-    controller through simulated scans and the perception core instead of being known; the
-    car and every node's settings from `config`, the scenarios generated at `scale`; `pairs`
-    as 'planner+controller' (default: all that exist, or the quick ones).
+    """Rows per pair and scenario kind.
+
+    With `perception` the obstacles reach planner and controller through simulated scans and
+    the perception core instead of being known; the car and every node's settings from
+    `config`, the scenarios generated at `scale`; `pairs` as 'planner+controller' (default: all
+    that exist, or the quick ones).
     """
     count = 3 if quick else scenarios
     chosen = [tuple(p.split('+')) for p in pairs] if pairs else (QUICK_PAIRS if quick else PAIRS)
@@ -192,7 +198,8 @@ def markdown(rows: List[dict]) -> str:
     how = 'obstacles perceived through simulated scans' if perceived else 'obstacles known'
     for kind, title in (('square', 'Table I: random square scenarios'), ('line', 'Table II: random line scenarios')):
         out += [f'**{title}**, {how} — ours (paper)', '',
-                '| planner + controller | success rate | planner | controller | max | collisions | min clearance | fallbacks |',
+                '| planner + controller | success rate | planner | controller | max | collisions | min clearance '
+                '| fallbacks |',
                 '|---|---|---|---|---|---|---|---|']
         for r in (r for r in rows if r['scenario'] == kind):
             out.append(f"| {NAMES[r['planner']]} + {NAMES[r['controller']]} "
