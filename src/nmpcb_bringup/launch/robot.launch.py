@@ -1,8 +1,9 @@
-"""The nmpcb stack without the simulator, for the car's own drivers (what `nmpcb robot` starts):
-scan_to_polygons, the chosen planner, mpc_controller; optionally mcap_recorder, and
+r"""The nmpcb stack without the simulator, for the car's own drivers (what `nmpcb robot` starts).
+
+It runs scan_to_polygons, the chosen planner, mpc_controller; optionally mcap_recorder, and
 ackermann_adapter for drivers that take AckermannDriveStamped on `drive`.
 
-    ros2 launch nmpcb_bringup robot.launch.py config:=robot_small planner:=dubins \\
+    ros2 launch nmpcb_bringup robot.launch.py config:=robot_small planner:=dubins \
         scan_topic:=/front/scan cmd_vel_topic:=/vesc/cmd_vel ackermann_adapter:=true
 
 The nodes and their per-run parameters come from `nmpcb_bringup.graph.build_graph`, the table
@@ -33,7 +34,8 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
                               description='parameter file: a name in config/ (sim_paper, robot_small) or a YAML path'),
         DeclareLaunchArgument('namespace', default_value='', description='ROS namespace of every node'),
         DeclareLaunchArgument('use_sim_time', default_value='false', choices=FLAGS,
-                              description='nodes follow /clock' + (' (the simulator then publishes it)' if with_sim else '')),
+                              description='nodes follow /clock'
+                              + (' (the simulator then publishes it)' if with_sim else '')),
         DeclareLaunchArgument('planner', default_value='neural_dubins', choices=list(graph.PLANNERS),
                               description='which planner node runs'),
         DeclareLaunchArgument('controller', default_value='mdd1', choices=list(graph.CONTROLLERS),
@@ -48,7 +50,8 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
     if with_sim:
         args += [
             DeclareLaunchArgument('scenario', default_value='',
-                                  description="the simulator's scenario (embedded name or YAML path); empty = the config's"),
+                                  description="the simulator's scenario (embedded name or YAML path); "
+                                              "empty = the config's"),
             DeclareLaunchArgument('seed', default_value='0', description='seed of the LiDAR noise'),
             DeclareLaunchArgument('ground_truth', default_value='false', choices=FLAGS,
                                   description="feed the simulator's true obstacles instead of perception"),
@@ -64,8 +67,10 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
 
 
 def own_section(config: Path, node_name: str) -> Dict[str, object]:
-    """The parameters under the node's own name in a config file. rcl matches such a section
-    only for a node without a namespace, so a namespaced node is given it explicitly.
+    """Return the parameters under the node's own name in a config file.
+
+    rcl matches such a section only for a node without a namespace, so a namespaced node is
+    given it explicitly.
     """
     sections = yaml.safe_load(config.read_text()) or {}
     for key in (node_name, '/' + node_name):

@@ -1,5 +1,6 @@
-"""The simulated graph `nmpcb demo` starts: robot.launch.py's nodes plus ackermann_sim standing
-in for the car's drivers.
+"""The simulated graph `nmpcb demo` starts: robot.launch.py's nodes plus ackermann_sim.
+
+ackermann_sim stands in for the car's drivers.
 
     ros2 launch nmpcb_bringup sim.launch.py planner:=dubins controller:=mdd2 record:=true
 

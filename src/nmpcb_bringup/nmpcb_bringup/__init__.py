@@ -1,3 +1,4 @@
-"""The nmpcb command (`cli`), the launcher (`launcher`), the graph table (`graph`), `nmpcb demo`
-and `nmpcb robot` (`demo`); launch files in launch/, configs in config/.
+"""The nmpcb command, the launcher, the graph table, `nmpcb demo` and `nmpcb robot`.
+
+They are `cli`, `launcher`, `graph` and `demo`; launch files are in launch/, configs in config/.
 """

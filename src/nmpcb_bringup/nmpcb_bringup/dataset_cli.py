@@ -31,7 +31,8 @@ def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argpars
     dataset_parser.add_argument('--polygon-fraction', type=float, default=d.polygon_fraction,
                                 help='share of polygon obstacles (the rest circles)')
     dataset_parser.add_argument('--config', default='sim_paper',
-                                help="the car (vehicle.*) and the expert's speed (planner.reference_speed) of this config")
+                                help="the car (vehicle.*) and the expert's speed (planner.reference_speed) "
+                                     "of this config")
     dataset_parser.add_argument('--scale', type=float, default=d.scale,
                                 help="world size against the paper's; the expert's lengths scale with it")
     dataset_parser.set_defaults(func=run_dataset)

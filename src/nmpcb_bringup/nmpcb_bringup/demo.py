@@ -45,14 +45,12 @@ def peak_rss_mb(pid: int) -> Optional[float]:
 
 
 def resident_mb(pid: int) -> Optional[float]:
-    """Current resident memory (VmRSS) of a live process, in MiB."""
+    """Return the current resident memory (VmRSS) of a live process, in MiB."""
     return _proc_status_mb(pid, 'VmRSS')
 
 
 class StatusMonitor:
-    """Follows the sim's `sim/status` and the controller's diagnostics from inside the
-    launcher process.
-    """
+    """Follows the sim's `sim/status` and the controller's diagnostics from inside the launcher process."""
 
     def __init__(self, domain_id: int):
         self.context = rclpy.Context()

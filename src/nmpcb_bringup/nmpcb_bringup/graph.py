@@ -1,5 +1,6 @@
-"""The graphs `nmpcb demo` and `nmpcb robot` start: which node runs which module with which
-parameters. launch/*.launch.py start the same executables on a full ROS install.
+"""The graphs `nmpcb demo` and `nmpcb robot` start: which node runs which module with which parameters.
+
+launch/*.launch.py start the same executables on a full ROS install.
 """
 from __future__ import annotations
 
@@ -69,8 +70,10 @@ class GraphChoice:
 
 
 def build_graph(choice: GraphChoice, with_sim: bool) -> List[NodeSpec]:
-    """The node specs of the graph. NotInstalled when a node's package is missing: a car must
-    not start without its planner or controller.
+    """Return the node specs of the graph.
+
+    NotInstalled when a node's package is missing: a car must not start without its planner or
+    controller.
     """
     specs: List[NodeSpec] = []
     sim_params = dict(choice.sim_parameters or {})

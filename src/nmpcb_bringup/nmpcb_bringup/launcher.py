@@ -25,8 +25,9 @@ _PR_SET_PDEATHSIG = 1
 
 
 def ros_environment(base: Optional[Dict[str, str]] = None, domain_id: Optional[int] = None) -> Dict[str, str]:
-    """The environment for nodes: loopback-only discovery and a domain of our own unless the
-    user chose them (so a demo never commands somebody's robot on the LAN).
+    """Return the environment for nodes: loopback-only discovery and a domain of our own.
+
+    Both unless the user chose them, so a demo never commands somebody's robot on the LAN.
     """
     env = dict(os.environ if base is None else base)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -52,8 +53,10 @@ class NodeSpec:
     niceness: int = 0
 
     def command(self, overrides_dir: Path) -> List[str]:
-        """The node's command line. Per-run parameters go into a second parameter file under
-        the node's own name, since rcl ranks a node's YAML section above any `-p`.
+        """Return the node's command line.
+
+        Per-run parameters go into a second parameter file under the node's own name, since rcl
+        ranks a node's YAML section above any `-p`.
         """
         cmd = [sys.executable, '-m', self.module, '--ros-args', '-r', f'__node:={self.name}']
         if self.namespace:

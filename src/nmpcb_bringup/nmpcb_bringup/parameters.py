@@ -1,6 +1,8 @@
-"""`nmpcb params CONFIG`: every parameter of every node of the graph with its value in the
-config, its unit and meaning, from the nodes' own parameter dataclasses (each node module's
-PARAMETERS, what the node declares), and every key of the config that no node has.
+"""`nmpcb params CONFIG`: every parameter of every node of the graph, and the unknown keys.
+
+Each parameter comes with its value in the config, its unit and meaning, from the nodes' own
+parameter dataclasses (each node module's PARAMETERS, what the node declares); the unknown keys
+are every key of the config that no node has.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ NODE_MODULES = {**graph.MODULES, **dict(graph.PLANNERS.values())}
 
 
 def node_parameters(node: str) -> List[ParameterInfo]:
-    """The parameters a node declares, in order (importing its module, not starting it)."""
+    """Return the parameters a node declares, in order (importing its module, not starting it)."""
     module = importlib.import_module(NODE_MODULES[node])
     return [info for prefix, cls in module.PARAMETERS for info in parameter_infos(cls, prefix)]
 
@@ -37,8 +39,10 @@ class ParameterRow:
 
 
 def config_rows(config: Path, nodes: Optional[List[str]] = None) -> tuple:
-    """(rows, unknown): every parameter of the chosen nodes (default: all, and the '/**' section
-    once) with its value in the config, and the config keys no node declares, as 'section: key'.
+    """(rows, unknown): the chosen nodes' parameters, and the config keys no node declares.
+
+    The rows are every parameter of the chosen nodes (default: all, and the '/**' section once)
+    with its value in the config; the unknown keys are given as 'section: key'.
     """
     sections: Dict[str, dict] = {name: (body or {}).get('ros__parameters') or {}
                                  for name, body in (yaml.safe_load(Path(config).read_text()) or {}).items()}
