@@ -1,6 +1,8 @@
-"""Shared pieces of the bag tests (imported by name: a second conftest module would clash with
-the other suites' conftest.py files): sample messages, a bag written from them, and the ROS
-domain ids these tests use (70-79, so they never meet other suites running at the same time).
+"""Shared pieces of the bag tests: sample messages, a bag written from them, and ROS domain ids.
+
+The module is imported by name: a second conftest module would clash with the other suites'
+conftest.py files. The domain ids these tests use are 70-79, so they never meet other suites
+running at the same time.
 """
 from __future__ import annotations
 
@@ -15,8 +17,9 @@ import pytest
 
 
 def _shared_folder() -> Path:
-    """The project's shared/ folder: $NMPCB_SHARED, else beside or inside the checkout (CI
-    lays a copy beside its clone).
+    """Return the project's shared/ folder: $NMPCB_SHARED, else beside or inside the checkout.
+
+    CI lays a copy beside its clone.
     """
     repo = Path(__file__).resolve().parents[2]
     candidates = [Path(os.environ['NMPCB_SHARED'])] if os.environ.get('NMPCB_SHARED') else []
@@ -43,8 +46,9 @@ def needs_shared(path: Path):
 
 def sample_messages(count: int = 20, start_ns: int = 1_700_000_000_000_000_000,
                     period_ns: int = 50_000_000) -> List[Tuple[str, object, int]]:
-    """(topic, message, log time ns): LaserScan, Odometry and TwistStamped interleaved, each
-    with values that differ per message so reordering or loss shows.
+    """(topic, message, log time ns): LaserScan, Odometry and TwistStamped interleaved.
+
+    Each has values that differ per message so reordering or loss shows.
     """
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
@@ -77,8 +81,9 @@ def sample_messages(count: int = 20, start_ns: int = 1_700_000_000_000_000_000,
 
 
 def write_sample_bag(folder: Path, messages=None, **options) -> Dict[str, int]:
-    """A bag of `messages` (default sample_messages()) written by BagWriter, plus a topic that
-    never gets a message. Returns the message count per topic.
+    """Write a bag of `messages` (default sample_messages()) with BagWriter.
+
+    It gets a topic that never gets a message too. Returns the message count per topic.
     """
     from rclpy.serialization import serialize_message
 
@@ -112,8 +117,9 @@ def type_name_of(msg) -> str:
 
 
 def fields(msg) -> dict:
-    """A message's field values as plain Python (rclpy message, rosbags or mcap_ros2 object),
-    float32s rounded through float32 so a value compares equal before and after CDR.
+    """Return a message's field values as plain Python (rclpy message, rosbags or mcap_ros2 object).
+
+    float32s are rounded through float32 so a value compares equal before and after CDR.
     """
     import numpy as np
     if hasattr(msg, 'get_fields_and_field_types'):
@@ -140,8 +146,10 @@ def fields(msg) -> dict:
 
 
 def subprocess_env(domain_id: int) -> dict:
-    """The environment for a ROS child process (ros_from_pypi pitfall 1: the wheels' bootstrap
-    flag and LD_LIBRARY_PATH travel together, since we copy the whole environment).
+    """Return the environment for a ROS child process.
+
+    ros_from_pypi pitfall 1: the wheels' bootstrap flag and LD_LIBRARY_PATH travel together,
+    since we copy the whole environment.
     """
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)

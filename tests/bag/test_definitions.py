@@ -28,7 +28,9 @@ def test_dependencies_are_depth_first_and_sorted():
 
 @needs_shared(ROSBAG2_FILES)
 def test_same_layout_as_real_rosbag2():
-    """rosbag2 recorded only_topics.mcap; its .msg texts are another distro's, but which
+    """The definitions' order and the root text match rosbag2's only_topics.mcap.
+
+    rosbag2 recorded only_topics.mcap; its .msg texts are another distro's, but which
     definitions come in which order, and the root text, must match.
     """
     from mcap.reader import make_reader

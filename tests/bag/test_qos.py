@@ -53,7 +53,7 @@ def test_malformed_qos_says_what_is_wrong(bad, what):
 
 
 def test_rosbags_reads_our_string_and_list_forms_as_equal():
-    """rosbags skips a topic whose metadata.yaml QoS differs from the channel's (pitfall 5)."""
+    """`rosbags` skips a topic whose metadata.yaml QoS differs from the channel's (pitfall 5)."""
     from rosbags.rosbag2.metadata import parse_qos
     profiles = [RecordedQos(reliability='best_effort')]
     assert parse_qos(serialize_offered_qos(profiles)) == parse_qos(qos_dicts(profiles))

@@ -1,5 +1,7 @@
-"""The reader on every bag real rosbag2 wrote (ros2/rosbag2's MCAP test resources), on the
-real LiDAR recordings, and on damaged or inconsistent input.
+"""The reader on every bag real rosbag2 wrote, on the real LiDAR recordings, and on bad input.
+
+The rosbag2 bags are ros2/rosbag2's MCAP test resources; the bad input is damaged or
+inconsistent.
 """
 from __future__ import annotations
 
@@ -126,8 +128,9 @@ def test_bad_paths_raise_bag_errors_that_name_the_problem(tmp_path, make, messag
 
 @needs_rosbag2
 def test_truncated_file_yields_what_precedes_the_cut(tmp_path):
-    """A file cut anywhere opens without an exception; longer prefixes never hold fewer
-    messages; the whole data section gives every message.
+    """A file cut anywhere opens without an exception.
+
+    Longer prefixes never hold fewer messages; the whole data section gives every message.
     """
     source = (ROSBAG2_FILES / PY_MCAP / 'talker' / 'talker.mcap').read_bytes()
     previous = -1

@@ -1,5 +1,7 @@
-"""The mcap_recorder node against a live graph: a real recorder process stopped with SIGINT
-or killed with SIGKILL, and an in-process recorder whose disk fills up.
+"""The mcap_recorder node against a live graph.
+
+A real recorder process stopped with SIGINT or killed with SIGKILL, and an in-process recorder
+whose disk fills up.
 """
 from __future__ import annotations
 

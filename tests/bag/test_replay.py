@@ -1,5 +1,7 @@
-"""The replay node publishing bags onto a live graph: our bags (topic order, pace, QoS) and
-the real SICK LiDAR recording (into the perception node where it exists).
+"""The replay node publishing bags onto a live graph.
+
+Our bags (topic order, pace, QoS) and the real SICK LiDAR recording (into the perception node
+where it exists).
 """
 from __future__ import annotations
 
@@ -63,8 +65,9 @@ def test_publisher_qos_follows_the_recording():
 
 
 def test_latched_topic_reaches_a_late_subscriber(tmp_path):
-    """A topic recorded as transient-local is replayed so; a subscriber that joins after the
-    message went out still gets it.
+    """A topic recorded as transient-local is replayed so.
+
+    A subscriber that joins after the message went out still gets it.
     """
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String

@@ -1,5 +1,7 @@
-"""Bags written by BagWriter read back, message for message, with rosbags (folder and lone
-file), mcap_ros2 and our reader; splitting, compression, crash and disk-full behaviour.
+"""Bags written by BagWriter read back, message for message, and how the writer fails.
+
+They are read with rosbags (folder and lone file), mcap_ros2 and our reader; then splitting,
+compression, crash and disk-full behaviour.
 """
 from __future__ import annotations
 

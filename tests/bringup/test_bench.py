@@ -1,5 +1,6 @@
-"""`nmpcb bench tables`: the CI-sized run end to end, resuming from its journal, and the
-perception variant of one run.
+"""`nmpcb bench tables`: the CI-sized run end to end, resuming, and the perception variant.
+
+The run resumes from its journal; the perception variant is of one run.
 """
 import json
 

@@ -1,5 +1,7 @@
-"""One way to document a parameter (param(default, unit, doc)), every node's parameters listed
-from it by `nmpcb params`, and config files that set every one of them.
+"""One way to document a parameter (param(default, unit, doc)), and what is built on it.
+
+Every node's parameters are listed from it by `nmpcb params`, and config files set every one
+of them.
 """
 import re
 import subprocess
@@ -50,7 +52,8 @@ def test_a_typo_in_a_config_is_found(tmp_path):
 
 
 def test_the_params_command_prints_values_units_and_meanings(tmp_path):
-    run = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'params', 'robot_small', '--node', 'mpc_controller'],
+    run = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'params', 'robot_small',
+                          '--node', 'mpc_controller'],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     line = next(line for line in run.stdout.splitlines() if line.strip().startswith('clearance_margin'))

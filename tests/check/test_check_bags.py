@@ -1,5 +1,7 @@
-"""`nmpcb check` on real recordings: a drive into a wall fails, a clean drive to the goal passes,
-a user error is a message and exit code 2, not a traceback.
+"""`nmpcb check` on real recordings.
+
+A drive into a wall fails, a clean drive to the goal passes, a user error is a message and exit
+code 2, not a traceback.
 """
 import subprocess
 import sys

@@ -82,8 +82,9 @@ def test_scan_to_command_latency_runs_from_the_scan_stamp_to_the_next_command():
 
 
 def write_commands_bag(folder, stamped: bool):
-    """Commands sent every 0.1 s (their stamps) but received by the recorder with a 0.5 s hole
-    and then in a burst, as when the recorder falls behind.
+    """Write a bag of commands sent every 0.1 s (their stamps) but received unevenly.
+
+    The recorder receives them with a 0.5 s hole and then in a burst, as when it falls behind.
     """
     from geometry_msgs.msg import Twist, TwistStamped
     from rclpy.serialization import serialize_message

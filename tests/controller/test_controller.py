@@ -134,11 +134,12 @@ ROCK_ON_THE_LINE = Scenario(name='rock_on_the_line', start=np.array([0.0, 0.0, 0
 
 @pytest.mark.parametrize('first_late_step', [22, 25, 28, 31])
 def test_late_solves_on_a_loaded_computer_never_end_in_contact(first_late_step):
-    """The collision under load, made deterministic: the command acts 0.09 s after the state was
-    measured, and 12 solves in a row miss their deadline while the car swerves round a rock on
-    its (obstacle-unaware) reference. Before the fix, from step 28 on, the car followed the
-    shifted plan, then braked with a steering nobody had checked, computed for a state it had
-    already left, and hit the rock.
+    """The collision under load, made deterministic.
+
+    The command acts 0.09 s after the state was measured, and 12 solves in a row miss their
+    deadline while the car swerves round a rock on its (obstacle-unaware) reference. Before the
+    fix, from step 28 on, the car followed the shifted plan, then braked with a steering nobody
+    had checked, computed for a state it had already left, and hit the rock.
     """
     controller = MpcController(MpcParams(solver='ipopt', deadline=5.0), VEHICLE)
     record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, DubinsPlanner(VEHICLE), command_delay=0.09,
@@ -155,10 +156,11 @@ LOADED_BENCH_LATE_STEPS = [0, 1, 16, 21, 144, 173, 178, 179, 180, 181, 182, 183,
 
 
 def test_once_braking_the_car_keeps_braking_with_its_steering_until_a_solve_is_used():
-    """A braking command carries no steering (standstill as the speed), so the car keeps the one
-    it has; and a plan's later inputs assume the car followed its earlier ones. The controller
-    used to resume the plan after braking and to brake with another steering than the car's:
-    in this run, made deterministic from a loaded bench run, it re-accelerated into a turn its
+    """A braking command carries no steering (standstill as the speed), so the car keeps its own.
+
+    And a plan's later inputs assume the car followed its earlier ones. The controller used to
+    resume the plan after braking and to brake with another steering than the car's: in this
+    run, made deterministic from a loaded bench run, it re-accelerated into a turn its
     rate-limited steering could not follow, and hit an obstacle at 26.3 s.
     """
     controller = MpcController(MpcParams(formulation='mpc_dcbf', solver='ipopt', deadline=5.0), VEHICLE)
@@ -193,9 +195,10 @@ def test_a_last_command_is_held_for_the_watchdog_then_the_car_brakes_with_its_st
 
 
 def test_a_controller_that_dies_at_any_step_leaves_the_car_to_stop_clear():
-    """The driver's watchdog brakes the car 0.2 s after the last command; whenever that last
-    command came (here during the approach to and the pass of the rock), the car stops without
-    contact.
+    """The driver's watchdog brakes the car 0.2 s after the last command.
+
+    Whenever that last command came (here during the approach to and the pass of the rock), the
+    car stops without contact.
     """
     controller = MpcController(MpcParams(solver='ipopt'), VEHICLE)
     closest = np.inf
@@ -327,8 +330,10 @@ def test_outputs_stay_within_the_car_limits():
 
 
 def test_closed_loop_weaves_past_obstacles_to_the_goal_without_contact():
-    """A hand-made course: two obstacles beside a straight line; the Dubins reference runs
-    straight past them, so the controller must keep its margin while tracking.
+    """A hand-made course: two obstacles beside a straight line.
+
+    The Dubins reference runs straight past them, so the controller must keep its margin while
+    tracking.
     """
     scenario = Scenario(name='two_beside', start=np.array([0.0, 0.0, 0.0]), goal=np.array([30.0, 0.0, 0.0]),
                         obstacles=[Circle([10.0, 2.6], 1.0), ConvexPolygon.rectangle(19.0, -2.7, 2.0, 2.0, 0.3)],

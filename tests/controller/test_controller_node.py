@@ -1,5 +1,7 @@
-"""The mpc_controller node in a real graph: with the sim past an obstacle to the goal, and alone
-with odometry fed (then withheld) by the test.
+"""The mpc_controller node in a real graph.
+
+With the sim past an obstacle to the goal, and alone with odometry fed (then withheld) by the
+test.
 """
 import time
 
@@ -25,7 +27,7 @@ obstacles:
 
 
 def straight_plan(graph, start_x, goal_x, speed, y=0.0) -> Path:
-    """A time-parametrised straight line at `speed`, stamped from now on the probe's clock."""
+    """Return a time-parametrised straight line at `speed`, stamped from now on the probe's clock."""
     now = graph.node.get_clock().now().nanoseconds * 1e-9
     msg = Path()
     msg.header.frame_id = 'odom'

@@ -1,6 +1,7 @@
-"""Checks of perception output, written independently of the implementation: exact point-to-edge
-distances and ray-polygon intersections (Cyrus-Beck), over every pair that a bounding-circle test
-cannot rule out, vectorised with numpy.
+"""Checks of perception output, written independently of the implementation.
+
+Exact point-to-edge distances and ray-polygon intersections (Cyrus-Beck), over every pair that
+a bounding-circle test cannot rule out, vectorised with numpy.
 """
 from __future__ import annotations
 
@@ -39,8 +40,10 @@ class PolygonSet:
         self.b = (self.normal * self.a).sum(axis=1)
 
     def invalid(self) -> np.ndarray:
-        """Indices of polygons that are not finite, convex, counter-clockwise, with >= 3 vertices
-        and no degenerate edge (what nmpcb_common.geometry.ConvexPolygon accepts, and then some).
+        """Return the indices of polygons that are not valid.
+
+        Valid is finite, convex, counter-clockwise, with >= 3 vertices and no degenerate edge
+        (what nmpcb_common.geometry.ConvexPolygon accepts, and then some).
         """
         if not self.count:
             return np.zeros(0, dtype=int)
@@ -51,9 +54,7 @@ class PolygonSet:
         return np.flatnonzero(bad)
 
     def boundary_distance(self, points: np.ndarray, within: float) -> np.ndarray:
-        """Distance from each point to the nearest polygon boundary, where that is below `within`
-        (inf otherwise).
-        """
+        """Distance from each point to the nearest polygon boundary, where that is below `within` (inf otherwise)."""
         best = np.full(len(points), np.inf)
         if not self.count:
             return best
@@ -68,8 +69,9 @@ class PolygonSet:
         return best
 
     def crossed_by(self, origin: np.ndarray, directions: np.ndarray, reach: np.ndarray) -> np.ndarray:
-        """Whether each ray segment origin + l * direction, 0 <= l <= reach, passes through the
-        interior of any polygon (deeper than TOUCH).
+        """Whether each ray segment passes through the interior of any polygon (deeper than TOUCH).
+
+        The segments are origin + l * direction, 0 <= l <= reach.
         """
         crossed = np.zeros(len(directions), dtype=bool)
         if not self.count:

@@ -17,7 +17,8 @@ RANGE_MIN, RANGE_MAX = 0.05, 30.0
 def synthetic_scan(obstacles: Sequence[Obstacle], laser_pose=(0.0, 0.0, 0.0), stamp: float = 0.0,
                    noise: float = 0.0, rng: np.random.Generator | None = None, beams: int = BEAMS,
                    fov: float = 2 * math.pi, frame_id: str = 'laser') -> LaserScanData:
-    """A REP-117 scan from a laser at laser_pose (x, y, yaw in odom): +Inf where nothing is hit.
+    """Return a REP-117 scan from a laser at laser_pose (x, y, yaw in odom): +Inf where nothing is hit.
+
     noise: half-width of uniform range noise (m), so that it is bounded.
     """
     lidar = Lidar(LidarParams(beams=beams, fov=fov, range_min=RANGE_MIN, range_max=RANGE_MAX, noise_std=0.0))
@@ -31,7 +32,7 @@ def synthetic_scan(obstacles: Sequence[Obstacle], laser_pose=(0.0, 0.0, 0.0), st
 
 
 def wall(x0: float, y0: float, x1: float, y1: float, thickness: float = 0.2) -> ConvexPolygon:
-    """A thin rectangle along the segment (x0, y0)-(x1, y1)."""
+    """Return a thin rectangle along the segment (x0, y0)-(x1, y1)."""
     d = np.array([x1 - x0, y1 - y0])
     n = np.array([-d[1], d[0]]) / np.hypot(*d) * thickness / 2
     a, b = np.array([x0, y0]), np.array([x1, y1])
@@ -46,7 +47,7 @@ def returns_in_odom(scan: LaserScanData, laser_pose) -> np.ndarray:
 
 
 def rays_in_odom(scan: LaserScanData, laser_pose):
-    """Unit directions (odom) and ranges of the beams with a valid return."""
+    """Return unit directions (odom) and ranges of the beams with a valid return."""
     r = np.asarray(scan.ranges, dtype=float)
     ok = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
     bearing = scan.bearings[ok] + laser_pose[2]

@@ -1,5 +1,6 @@
-"""The node's parameters (dataclass, declared ROS parameters, config/perception_params.yaml), the
-figure script and the benchmark rows.
+"""The node's parameters, the figure script and the benchmark rows.
+
+The parameters are the dataclass, the declared ROS parameters and config/perception_params.yaml.
 """
 import dataclasses
 import math

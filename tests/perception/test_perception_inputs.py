@@ -1,5 +1,6 @@
-"""Bad scans and odometry: each is refused or cleaned per REP-117 and counted, never a crash,
-never a non-finite or non-convex polygon.
+"""Bad scans and odometry: each is refused or cleaned per REP-117 and counted, never a crash.
+
+Never a non-finite or non-convex polygon either.
 """
 import math
 from dataclasses import replace

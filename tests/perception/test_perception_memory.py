@@ -1,5 +1,6 @@
-"""Persistence: obstacles outlive the field of view and occlusion for a while, go when a beam sees
-through them, keep their ids, and the nearest ones are sent first.
+"""Persistence: obstacles outlive the field of view and occlusion for a while.
+
+They go when a beam sees through them, keep their ids, and the nearest ones are sent first.
 """
 import math
 from dataclasses import replace

@@ -1,6 +1,7 @@
-"""The scan_to_polygons node as a real process: real SICK scans and odometry in, the obstacle
-contract out (DELETEALL, then closed LINE_STRIPs, stamped with the scan); bad scans are counted
-on diagnostics, never a crash.
+"""The scan_to_polygons node as a real process.
+
+Real SICK scans and odometry in, the obstacle contract out (DELETEALL, then closed LINE_STRIPs,
+stamped with the scan); bad scans are counted on diagnostics, never a crash.
 """
 import array
 import math

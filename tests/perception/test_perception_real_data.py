@@ -1,6 +1,8 @@
-"""Perception on every scan of two real recordings (SICK LMS with corrected odometry, Hokuyo URG
-without odometry): polygons hug the returns, never cover the free space in front of them, stay
-valid convex polygons, and their number is stable while the robot stands nearly still.
+"""Perception on every scan of two real recordings.
+
+The recordings are SICK LMS with corrected odometry and Hokuyo URG without odometry: polygons
+hug the returns, never cover the free space in front of them, stay valid convex polygons, and
+their number is stable while the robot stands nearly still.
 """
 from dataclasses import replace
 
@@ -60,7 +62,7 @@ def audit(recording, params):
 
 
 def cross_check(i, result, returns, origin, directions, ranges, params):
-    """The same two properties through the shared ConvexPolygon, with sampled rays."""
+    """Check the same two properties through the shared ConvexPolygon, with sampled rays."""
     polygons = [o.polygon for o in result.obstacles]
     problems = []
     nearest = np.min([np.abs(p.signed_distance(returns)) for p in polygons], axis=0)
@@ -106,7 +108,7 @@ def test_every_hokuyo_scan_is_covered_and_leaves_free_space_free(hokuyo, params)
 
 
 def nearly_still(results, step=0.03, turn=0.01):
-    """Scans taken within `step` metres and `turn` radians of the previous one."""
+    """Return the scans taken within `step` metres and `turn` radians of the previous one."""
     pose = np.array([r.laser_pose for r in results])
     moved = np.hypot(*np.diff(pose[:, :2], axis=0).T)
     turned = np.abs(np.diff(np.unwrap(pose[:, 2])))
@@ -114,9 +116,11 @@ def nearly_still(results, step=0.03, turn=0.01):
 
 
 def test_polygon_count_is_stable_while_the_sick_robot_stands_nearly_still(sick_audit):
-    """Stable: between consecutive scans taken within 3 cm and 0.01 rad of each other in this
-    static building, the polygons from the scan change in number by at most max(3, 20 %), all
-    polygons (with the remembered ones) by at most max(5, 30 %), and most ids carry over.
+    """Stable: the polygons' number and ids hold between nearly still scans.
+
+    Between consecutive scans taken within 3 cm and 0.01 rad of each other in this static
+    building, the polygons from the scan change in number by at most max(3, 20 %), all polygons
+    (with the remembered ones) by at most max(5, 30 %), and most ids carry over.
     """
     results, _, _ = sick_audit
     still = nearly_still(results)

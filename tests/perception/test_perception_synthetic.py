@@ -21,9 +21,7 @@ def perceive(obstacles, params=PARAMS, **scan_args):
 
 
 def assert_hugs_the_returns(scan, result, band=W):
-    """Every return within `band` of a polygon boundary, and no beam enters a polygon before its
-    return.
-    """
+    """Every return within `band` of a polygon boundary, and no beam enters a polygon before its return."""
     assert result.rejected is None
     shapes = PolygonSet([o.vertices for o in result.obstacles])
     assert len(shapes.invalid()) == 0
@@ -34,17 +32,20 @@ def assert_hugs_the_returns(scan, result, band=W):
 
 
 def width(vertices: np.ndarray) -> float:
-    """Smallest distance between two parallel lines holding the polygon (its thickness): for a
-    convex polygon, the least extent along one of its edge normals.
+    """Smallest distance between two parallel lines holding the polygon (its thickness).
+
+    For a convex polygon, the least extent along one of its edge normals.
     """
     extent = ConvexPolygon(vertices).A @ vertices.T
     return float((extent.max(axis=1) - extent.min(axis=1)).min())
 
 
 def assert_along_the_surface(shape, obstacle):
-    """A piece hugs the shape's boundary: never more than half the noise band outside it (where
-    its ends reach past the last return, between beams), never deeper inside than the band plus
-    the sag of a curved surface under its chord (each at most range_noise).
+    """Assert that a piece hugs the shape's boundary.
+
+    Never more than half the noise band outside it (where its ends reach past the last return,
+    between beams), never deeper inside than the band plus the sag of a curved surface under its
+    chord (each at most range_noise).
     """
     d = shape.signed_distance(obstacle.vertices)
     assert np.all(d <= W / 2 + 1e-3) and np.all(d >= -2 * W - 1e-3)
@@ -119,8 +120,10 @@ def test_each_lone_return_gets_a_polygon_of_its_own():
 
 
 def test_a_static_scene_keeps_its_polygon_count_and_ids_from_scan_to_scan():
-    """Stable: 30 scans with fresh noise from one pose give polygon counts within 2 of their
-    median, within 1 for at least 90 % of the scans, and the walls keep their ids all along.
+    """Stable: 30 scans with fresh noise from one pose keep the polygon counts and ids.
+
+    Their polygon counts are within 2 of their median, within 1 for at least 90 % of the scans,
+    and the walls keep their ids all along.
     """
     room = [wall(-6, -5, 6, -5), wall(6, -5, 6, 5), wall(6, 5, -6, 5), wall(-6, 5, -6, -5),
             ConvexPolygon.rectangle(2.0, 1.0, 1.0, 1.0, yaw=0.5), Circle(np.array([-2.0, -1.5]), 0.3)]

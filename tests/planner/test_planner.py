@@ -11,7 +11,7 @@ GOAL = np.array([40.0, 0.0, 0.0])
 
 
 def _planner(model_path, head_output=None):
-    """A planner whose network's last layer, with `head_output`, always gives that output."""
+    """Return a planner whose network's last layer, with `head_output`, always gives that output."""
     planner = NeuralDubinsPlanner(PlannerParams(model_path=str(model_path)), VehicleParams())
     if head_output is not None:
         head = planner.checkpoint.model.head
@@ -92,8 +92,10 @@ def test_obstacle_unaware_baseline_goes_straight_to_the_goal():
 
 
 def test_shipped_model_scales_to_the_small_car():
-    """The scene frame makes the 1/10 problem the same numbers: the shipped model's targets for
-    a 1/10 copy of a scene (car included) are the paper-scale targets / 10.
+    """The scene frame makes the 1/10 problem the same numbers.
+
+    The shipped model's targets for a 1/10 copy of a scene (car included) are the paper-scale
+    targets / 10.
     """
     from nmpcb_sim.generators import GeneratorParams, generate_square
     big_car = VehicleParams()

@@ -1,6 +1,7 @@
-"""The planner node in a real graph: sim (ground-truth obstacles), mpc_controller and
-neural_dubins_planner drive past an obstacle on the start-goal line to the goal; and the node's
-answers to a goal inside an obstacle.
+"""The planner node in a real graph.
+
+Sim (ground-truth obstacles), mpc_controller and neural_dubins_planner drive past an obstacle on
+the start-goal line to the goal; and the node's answers to a goal inside an obstacle.
 """
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -79,8 +80,9 @@ def test_goal_inside_an_obstacle_is_refused(tmp_path):
 
 
 def test_an_odometry_jump_starts_a_new_episode_from_where_the_car_now_is():
-    """A sim loading a new scenario with the same goal (every line scenario's) teleports the car:
-    the planner must plan from the new pose, not go on with the old episode.
+    """A sim loading a new scenario with the same goal (every line scenario's) teleports the car.
+
+    The planner must plan from the new pose, not go on with the old episode.
     """
     with Graph() as graph:
         graph.start('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node',

@@ -1,5 +1,6 @@
-"""The TorchScript export of the shipped network gives the eager network's outputs, and the
-planner's switch to it gives the same plans.
+"""The TorchScript export of the shipped network gives the eager network's outputs.
+
+The planner's switch to it gives the same plans.
 """
 import numpy as np
 import torch

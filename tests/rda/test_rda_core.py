@@ -57,11 +57,13 @@ def test_the_global_reference_leads_round_a_wall_the_straight_line_runs_into():
     planner = RdaPlanner(RdaParams(), VEHICLE)
     plans, state = _drive(planner, wall, 120)
     assert all(plan.reference == 'global' and not plan.fallback for plan in plans)
-    assert min(_horizon_clearance(plan, wall) for plan in plans) >= planner.params.min_sd - planner.params.clearance_slack
+    assert (min(_horizon_clearance(plan, wall) for plan in plans)
+            >= planner.params.min_sd - planner.params.clearance_slack)
     assert state[0] > 14.0
     # The reference path kept its distance too: the rear axle at least the inflation away.
     path = planner._global_path
-    assert np.min(wall[0].signed_distance(path[1:])) >= planner.params.global_inflation - planner.params.global_resolution
+    assert (np.min(wall[0].signed_distance(path[1:]))
+            >= planner.params.global_inflation - planner.params.global_resolution)
 
 
 def test_the_global_path_ends_in_a_turn_and_a_straight_into_the_goal(planner):

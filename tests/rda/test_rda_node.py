@@ -44,7 +44,7 @@ def test_the_controller_drives_on_the_rda_plan_without_falling_back():
 
 @pytest.fixture
 def node():
-    """A node in this process on its own context, its timer driven by hand."""
+    """Return a node in this process on its own context, its timer driven by hand."""
     from rclpy.parameter import Parameter
 
     from nmpcb_planner.rda_node import RdaNode

@@ -1,5 +1,6 @@
-"""cmd_vel <-> Ackermann drive conversion and the adapter's watchdog (pure core), and the adapter
-node's behaviour where ackermann_msgs is missing.
+"""cmd_vel <-> Ackermann drive conversion and the adapter's watchdog (pure core), and the node.
+
+The adapter node's behaviour is tested where ackermann_msgs is missing.
 """
 import importlib.util
 import math

@@ -1,6 +1,7 @@
-"""The Docker images and compose file, checked without a Docker engine: every COPY source exists,
-the commands they run name real files, pip installs only pinned versions equal to
-requirements.txt, and the compose graph stays off the network.
+"""The Docker images and compose file, checked without a Docker engine.
+
+Every COPY source exists, the commands they run name real files, pip installs only pinned
+versions equal to requirements.txt, and the compose graph stays off the network.
 """
 import re
 import shlex
@@ -41,7 +42,7 @@ def requirement_pins() -> dict:
 
 
 def pip_requirements(command: str) -> list:
-    """The requirement arguments of every `pip install` in a RUN command."""
+    """Return the requirement arguments of every `pip install` in a RUN command."""
     takes_value = {'--index-url', '-i', '--extra-index-url', '-r', '-c', '--target', '-t'}
     found = []
     for part in re.split(r'&&|;', command):
@@ -83,7 +84,8 @@ def test_pip_installs_only_the_versions_requirements_txt_pins(dockerfile):
     for requirement in installed:
         name, _, version = requirement.partition('==')
         assert version, f'{dockerfile}: {requirement} is not pinned'
-        assert pins.get(name.lower()) == version, f'{dockerfile}: {requirement} but requirements.txt pins {pins.get(name.lower())}'
+        assert pins.get(name.lower()) == version, \
+            f'{dockerfile}: {requirement} but requirements.txt pins {pins.get(name.lower())}'
 
 
 @pytest.mark.parametrize('dockerfile', DOCKERFILES)

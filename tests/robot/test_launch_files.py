@@ -1,5 +1,6 @@
-"""sim.launch.py and robot.launch.py start exactly the installed executables, with the config
-files, parameters and remappings asked for.
+"""sim.launch.py and robot.launch.py start exactly the installed executables, configured as asked.
+
+That is, with the config files, parameters and remappings asked for.
 
 Where `launch`/`launch_ros` are absent (the PyPI wheels), a stand-in records the Node(...) and
 DeclareLaunchArgument(...) calls that generate_launch_description() makes; the node list is then
@@ -53,8 +54,10 @@ class FakeLaunchDescription:
 
 @pytest.fixture
 def fake_launch(monkeypatch):
-    """`launch` and `launch_ros` stand-ins in sys.modules, and every node module 'installed' so
-    that the table itself is under test, whatever the other packages hold today.
+    """`launch` and `launch_ros` stand-ins in sys.modules, and every node module 'installed'.
+
+    Every node module counts as installed so that the table itself is under test, whatever the
+    other packages hold today.
     """
     launch = types.ModuleType('launch')
     launch.LaunchDescription = FakeLaunchDescription
@@ -82,7 +85,7 @@ def arguments(name: str) -> dict:
 
 
 def launched(name: str, **command_line) -> list:
-    """The nodes `ros2 launch nmpcb_bringup <name> k:=v ...` would start."""
+    """Return the nodes `ros2 launch nmpcb_bringup <name> k:=v ...` would start."""
     description = load_launch_file(name).generate_launch_description()
     declared = {e.name: e for e in description.entities if isinstance(e, FakeArgument)}
     unknown = set(command_line) - set(declared)
@@ -105,7 +108,7 @@ def by_name(nodes) -> dict:
 
 
 def per_run_parameters(node) -> dict:
-    """The node's last parameter dict: what this launch sets on top of the config file."""
+    """Return the node's last parameter dict: what this launch sets on top of the config file."""
     return node.parameters[-1]
 
 
@@ -130,7 +133,8 @@ def check_console_script(node) -> None:
         f'src/{node.package}/setup.py must declare "{node.executable} = {module}:main"'
 
 
-@pytest.mark.parametrize('launch_file,extra', [('sim.launch.py', {}), ('robot.launch.py', {'ackermann_adapter': 'true'})])
+@pytest.mark.parametrize('launch_file,extra',
+                         [('sim.launch.py', {}), ('robot.launch.py', {'ackermann_adapter': 'true'})])
 def test_every_node_is_a_console_script_of_its_package_running_the_module_graph_names(fake_launch, launch_file, extra):
     nodes = [n for n in launched(launch_file, record='true', **extra) if not n.name.endswith('_planner')]
     assert len(nodes) >= 3

@@ -54,7 +54,8 @@ def test_round_trip_through_yaml(tmp_path):
     ('start: [0, 0]\ngoal: [1, 1, 0]', "'start'"),
     ('start: [0, 0, 0]\ngoal: [1, 1, 0]\nobstacles:\n  - {type: circle, center: [1, 1], radius: -2}',
      "'obstacles[0].radius'"),
-    ('start: [0, 0, 0]\ngoal: [1, 1, 0]\nobstacles:\n  - {type: polygon, vertices: [[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]]}',
+    ('start: [0, 0, 0]\ngoal: [1, 1, 0]\nobstacles:\n'
+     '  - {type: polygon, vertices: [[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]]}',
      "'obstacles[0]'"),
     ('start: [0, 0, 0]\ngoal: [1, 1, 0]\nspeed: 3', 'unknown field'),
     ('start: [0, 0, 0]\n', "'goal'"),
