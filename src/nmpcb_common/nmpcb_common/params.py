@@ -37,10 +37,7 @@ def field_default(f: dataclasses.Field) -> Any:
 
 
 def field_info(cls, f: dataclasses.Field, name: str) -> ParameterInfo:
-    """Return the parameter a dataclass field declares as `name`.
-
-    TypeError when it was not made with param().
-    """
+    """Return the parameter a dataclass field declares as `name`; TypeError when it was not made with param()."""
     if 'doc' not in f.metadata or 'unit' not in f.metadata:
         raise TypeError(f'{cls.__name__}.{f.name} is not documented: make it with param(default, unit, doc)')
     return ParameterInfo(name, field_default(f), f.metadata['unit'], f.metadata['doc'])

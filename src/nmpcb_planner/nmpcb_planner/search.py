@@ -112,7 +112,7 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
 
 
 def smooth_path(points: np.ndarray, window: float, step: float) -> np.ndarray:
-    """Take a moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
+    """Smooth by a moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
     dense = _resample(points, step)
     half = max(int(round(window / step / 2)), 1)
     padded = np.vstack([np.repeat(dense[:1], half, axis=0), dense, np.repeat(dense[-1:], half, axis=0)])
