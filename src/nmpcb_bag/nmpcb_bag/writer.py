@@ -1,5 +1,7 @@
-"""Write a rosbag2-compatible MCAP bag folder from raw CDR bytes, as `ros2 bag record -s mcap`
-(Jazzy) lays it out: `<folder>/<name>_0.mcap`, `_1.mcap`, ... and `metadata.yaml` (version 9).
+"""Write a rosbag2-compatible MCAP bag folder from raw CDR bytes.
+
+The layout is the one `ros2 bag record -s mcap` (Jazzy) writes: `<folder>/<name>_0.mcap`,
+`_1.mcap`, ... and `metadata.yaml` (version 9).
 
 Each file: header profile `ros2`; a schema per type (`pkg/msg/Type`, encoding `ros2msg`, the
 full definition); a channel per topic (encoding `cdr`, metadata `offered_qos_profiles` as a
@@ -9,7 +11,8 @@ Crash safety: `flush()` (the recorder calls it every flush period) closes the ch
 built, hands everything to the OS and rewrites metadata.yaml atomically. A process killed at
 any moment therefore leaves every message up to the last flush in complete chunks and a
 metadata.yaml no older than that; only the footer and summary are missing, and
-`reader.py` reads such a file record by record. No rclpy here."""
+`reader.py` reads such a file record by record. No rclpy here.
+"""
 from __future__ import annotations
 
 import errno
@@ -129,8 +132,10 @@ class BagWriter:
         return {name: t.spec for name, t in self._topics.items()}
 
     def add_topic(self, spec: TopicSpec) -> None:
-        """Register a topic (schema + channel) before its first message; re-adding the same
-        name is a no-op."""
+        """Register a topic (schema + channel) before its first message.
+
+        Re-adding the same name is a no-op.
+        """
         self._check_open()
         if spec.name in self._topics:
             return
@@ -176,8 +181,11 @@ class BagWriter:
         self.write_metadata()
 
     def close(self) -> None:
-        """Finish the file (footer, summary) and write the final metadata.yaml. Idempotent.
-        After a write error the files are closed as they are (readable up to the last flush)."""
+        """Finish the file (footer, summary) and write the final metadata.yaml.
+
+        Idempotent. After a write error the files are closed as they are (readable up to the
+        last flush).
+        """
         if self._closed:
             return
         self._closed = True
@@ -200,7 +208,7 @@ class BagWriter:
 
     # -- metadata ---------------------------------------------------------------------------
     def bag_metadata(self) -> dict:
-        """The `rosbag2_bagfile_information` mapping (rosbag2's key order)."""
+        """Return the `rosbag2_bagfile_information` mapping (rosbag2's key order)."""
         starts = [f.start_ns for f in self._files if f.start_ns is not None]
         ends = [f.end_ns for f in self._files if f.end_ns is not None]
         start, duration = _span(min(starts) if starts else None, max(ends) if ends else None)
@@ -241,8 +249,10 @@ class BagWriter:
         }
 
     def write_metadata(self) -> None:
-        """Rewrite metadata.yaml atomically (write a temporary file, then rename), so a crash
-        leaves either the previous or the new one, never half of one."""
+        """Rewrite metadata.yaml atomically (write a temporary file, then rename).
+
+        A crash then leaves either the previous or the new one, never half of one.
+        """
         text = yaml.dump({'rosbag2_bagfile_information': self.bag_metadata()}, Dumper=_YAML_DUMPER,
                          sort_keys=False, default_flow_style=False)
         target = self.folder / 'metadata.yaml'

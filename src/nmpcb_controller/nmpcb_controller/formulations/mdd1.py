@@ -1,11 +1,13 @@
-"""MDD-I (the paper's eqs. 13, 22-24): points along the car's axis, each with a disc that covers
-its share of the true rectangle, against convex polygons through the dual of the point-to-polygon
-distance:
+"""MDD-I (the paper's eqs. 13, 22-24): discs along the car's axis against convex polygons.
+
+Points along the car's axis, each with a disc that covers its share of the true rectangle,
+against convex polygons through the dual of the point-to-polygon distance:
 
     (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j),  ||A^T lam|| <= 1,  lam >= 0,
 
 the rolled-out eq. (24) with the plain distance on both sides, m_j = disc radius + clearance
-margin. One dual vector per obstacle and step, shared by the discs."""
+margin. One dual vector per obstacle and step, shared by the discs.
+"""
 from __future__ import annotations
 
 import casadi as ca
