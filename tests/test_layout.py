@@ -1,5 +1,7 @@
-"""The package layout of docs/design.md: who may depend on whom, declared in package.xml as
-imported, and cores that import no rclpy."""
+"""The package layout of docs/design.md.
+
+Who may depend on whom, declared in package.xml as imported, and cores that import no rclpy.
+"""
 import ast
 import subprocess
 import sys

@@ -78,7 +78,7 @@ class Setup:
 
 
 def make_planner(name: str, setup: Setup) -> Callable:
-    """Return a reference planner for the closed loop, by its DESIGN.md name.
+    """Return a reference planner for the closed loop, by its name in docs/design.md.
 
     It is set as the config sets its node; the obstacle-unaware Dubins baseline drives at the
     Neural Dubins planner's reference speed and radius, and 'rda_dubins' is RDA on that

@@ -1,4 +1,4 @@
-"""Timing statistics shared by every benchmark, in the units DESIGN.md names."""
+"""Timing statistics shared by every benchmark, in the units docs/design.md names."""
 from __future__ import annotations
 
 import time
