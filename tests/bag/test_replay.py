@@ -46,11 +46,18 @@ def test_replay_reproduces_the_topic_sequence_at_the_recorded_pace(tmp_path):
         graph.group.wait(lambda: bool(graph.group.dead()), timeout=10)
         codes = graph.stop()
     assert not crashed(codes) and codes['mcap_replay'] == 0, codes
-    received = sorted((at, topic, fields(msg)) for topic, inbox in inboxes.items()
-                      for at, msg in inbox)
-    assert [(topic, f) for _, topic, f in received] == [
-        (topic, fields(msg)) for topic, msg, _ in messages]
-    span = received[-1][0] - received[0][0]
+    # Each topic's messages arrive in the recorded order, and every message at its recorded
+    # offset from the first (three DDS readers on a loaded machine may deliver 60 ms apart
+    # messages of different topics out of order, so the offsets carry the order between topics).
+    for topic, inbox in inboxes.items():
+        assert [fields(msg) for _, msg in inbox] == [fields(msg) for t, msg, _ in messages if t == topic]
+    first_sent = messages[0][2] / 1e9
+    first_received = min(at for inbox in inboxes.values() for at, _ in inbox)
+    sent = {(t, repr(fields(msg))): at / 1e9 - first_sent for t, msg, at in messages}
+    for topic, inbox in inboxes.items():
+        for at, msg in inbox:
+            assert abs((at - first_received) - sent[(topic, repr(fields(msg)))]) < 0.2, topic
+    span = max(at for inbox in inboxes.values() for at, _ in inbox) - first_received
     recorded_span = (messages[-1][2] - messages[0][2]) / 1e9
     assert recorded_span * 0.8 < span < recorded_span * 1.5 + 0.3
 
