@@ -18,7 +18,7 @@ from nmpcb_bringup.launcher import ProcessGroup, crashed, ros_environment
 from nmpcb_common.config import config_path
 from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS
 from nmpcb_common.scenario import ScenarioError
-from nmpcb_sim.generators import GENERATORS, load_scenario, make_scenario
+from nmpcb_sim.generators import FAMILIES, load_scenario, make_scenario
 
 END_STATES = {'goal_reached', 'collision', 'timeout', 'out_of_bounds'}
 STARTUP_ALLOWANCE_S = 30.0
@@ -96,7 +96,7 @@ class StatusMonitor:
 
 
 def _prepare_scenario(spec: str, seed: int, out: Path) -> tuple:
-    if spec in GENERATORS:
+    if spec in FAMILIES:
         scenario = make_scenario(spec, seed)
         path = out / f'{scenario.name}.yaml'
         scenario.dump(path)

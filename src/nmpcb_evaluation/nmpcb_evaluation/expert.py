@@ -25,8 +25,8 @@ from typing import Optional
 import numpy as np
 
 from nmpcb_common.scenario import Scenario
+from nmpcb_common.search import SearchParams, grid_path, smooth_path
 from nmpcb_common.vehicle import VehicleParams
-from nmpcb_planner.search import SearchParams, grid_path, smooth_path
 from nmpcb_sim.world import Outcome, SimParams, Simulator
 
 

@@ -37,9 +37,9 @@ from nmpcb_common.geometry import polygon_distance, wrap_angle
 from nmpcb_common.obstacles import ObstacleSet
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
+from nmpcb_common.search import SearchParams, grid_path, smooth_path
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import shortest_path, time_parametrize, turn_and_straight
-from nmpcb_planner.search import SearchParams, grid_path, smooth_path
 
 NS, NU = 4, 2              # state [x, y, v, theta] of the rear-axle centre; input [a, delta]
 ROBOT_FACETS = 4           # the car's rectangle in its own frame: G z <= g

@@ -5,13 +5,15 @@ The generators are of the paper's square and of our line (the format: nmpcb_comm
 from __future__ import annotations
 
 import importlib.resources
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from nmpcb_common.geometry import Circle, ConvexPolygon, Obstacle, wrap_angle
+from nmpcb_common.params import param
 from nmpcb_common.scenario import Scenario, ScenarioError, parse_scenario, read_scenario
+from nmpcb_common.search import SearchParams, grid_path
 
 
 def load_scenario(path_or_name: str) -> Scenario:
@@ -27,20 +29,35 @@ def load_scenario(path_or_name: str) -> Scenario:
 
 @dataclass(frozen=True)
 class GeneratorParams:
-    """Sizes for the paper-scale world; `scale` shrinks every length for a small car."""
+    """Sizes for the paper-scale world; `scale` shrinks every length for a small car.
 
-    scale: float = 1.0
-    min_obstacles: int = 4
-    max_obstacles: int = 6
-    min_radius: float = 1.5
-    max_radius: float = 3.0
-    min_gap: float = 4.0
-    endpoint_clearance: float = 5.0
-    polygon_fraction: float = 0.5
-    line_min_radius: float = 1.0
-    line_max_radius: float = 1.8
-    line_min_gap: float = 1.0
-    line_lateral_offset: float = 1.5
+    The car's width and the controller's margin (not scaled: they are the car's own) set what
+    the gap family calls passable and what the solvability check asks of a way.
+    """
+
+    scale: float = param(1.0, '', "world size against the paper's: every length below is multiplied by it")
+    min_obstacles: int = param(4, '', 'square, line: fewest obstacles')
+    max_obstacles: int = param(6, '', 'square, line: most obstacles')
+    min_radius: float = param(1.5, 'm', 'square and the large families: smallest obstacle radius')
+    max_radius: float = param(3.0, 'm', 'square and the large families: largest obstacle radius')
+    min_gap: float = param(4.0, 'm', 'square: least distance between two obstacles')
+    endpoint_clearance: float = param(5.0, 'm', 'least distance of an obstacle from start and goal')
+    polygon_fraction: float = param(0.5, '', 'share of polygon obstacles (the rest are circles)')
+    line_min_radius: float = param(1.0, 'm', 'line: smallest obstacle radius')
+    line_max_radius: float = param(1.8, 'm', 'line: largest obstacle radius')
+    line_min_gap: float = param(1.0, 'm', 'line, line_large: least distance between two obstacles')
+    line_lateral_offset: float = param(1.5, 'm', 'line: obstacles alternate this far to either side')
+    large_lateral_offset: float = param(4.0, 'm', 'line_large: obstacles jitter up to this far to either side')
+    dense_min_obstacles: int = param(8, '', 'dense: fewest obstacles')
+    dense_max_obstacles: int = param(12, '', 'dense: most obstacles')
+    dense_min_gap: float = param(2.5, 'm', 'dense: least distance between two obstacles')
+    gap_extra_min: float = param(0.3, 'm', 'gap: a passable gap is wider than the car plus twice the margin by '
+                                 'at least this; a blocked one narrower by at least this')
+    gap_extra_max: float = param(1.0, 'm', 'gap: ... and by at most this')
+    gap_blocked_fraction: float = param(1 / 3, '', 'gap: share of seeds whose gap the car cannot pass')
+    footprint_width: float = param(1.6, 'm', "the car's width (not scaled)")
+    margin: float = param(0.3, 'm', "the controller's clearance margin (not scaled)")
+    search_resolution: float = param(0.5, 'm', 'cell size of the solvability search')
 
 
 def _random_obstacle(rng: np.random.Generator, centre: np.ndarray, radius: float,
@@ -75,6 +92,17 @@ def generate_square(seed: int, params: GeneratorParams = GeneratorParams()) -> S
     diagonal corridor.
     """
     rng = np.random.default_rng(seed)
+    return _square(rng, f'square_{seed}', params, params.min_obstacles, params.max_obstacles, params.min_gap,
+                   corridor_share=None)
+
+
+def _square(rng, name: str, params: GeneratorParams, fewest: int, most: int, min_gap: float,
+            corridor_share) -> Scenario:
+    """Make the square world: start and goal at opposite corners, obstacles around the diagonal.
+
+    `corridor_share` of the obstacles lie in the diagonal corridor (None: 1 to all but one, at
+    random), the rest uniform over the square.
+    """
     s = params.scale
     size = 50.0 * s
     start = np.array([*rng.uniform(2 * s, 8 * s, 2), 0.0])
@@ -82,8 +110,8 @@ def generate_square(seed: int, params: GeneratorParams = GeneratorParams()) -> S
     heading = np.arctan2(goal[1] - start[1], goal[0] - start[0])
     start[2] = wrap_angle(heading + rng.uniform(-0.3, 0.3))
     goal[2] = wrap_angle(heading + rng.uniform(-0.3, 0.3))
-    total = int(rng.integers(params.min_obstacles, params.max_obstacles + 1))
-    corridor = int(rng.integers(1, total))
+    total = int(rng.integers(fewest, most + 1))
+    corridor = int(rng.integers(1, total)) if corridor_share is None else int(round(corridor_share * total))
     direction = (goal[:2] - start[:2]) / np.hypot(*(goal[:2] - start[:2]))
     normal = np.array([-direction[1], direction[0]])
     placed: list = []
@@ -92,12 +120,12 @@ def generate_square(seed: int, params: GeneratorParams = GeneratorParams()) -> S
         t = rng.uniform(0.2, 0.8)
         return start[:2] + t * (goal[:2] - start[:2]) + normal * rng.uniform(-3 * s, 3 * s)
 
-    spacing = dict(radii=(params.min_radius * s, params.max_radius * s), min_gap=params.min_gap * s,
+    spacing = dict(radii=(params.min_radius * s, params.max_radius * s), min_gap=min_gap * s,
                    endpoint_clearance=params.endpoint_clearance * s, start=start, goal=goal, placed=placed)
     _place(rng, in_corridor, corridor, **spacing)
     _place(rng, lambda: rng.uniform(5 * s, size - 5 * s, 2), total - corridor, **spacing)
     obstacles = [_random_obstacle(rng, c, r, params.polygon_fraction) for c, r in placed]
-    return Scenario(name=f'square_{seed}', start=start, goal=goal, obstacles=obstacles,
+    return Scenario(name=name, start=start, goal=goal, obstacles=obstacles,
                     bounds=np.array([-5 * s, -5 * s, size + 5 * s, size + 5 * s]),
                     goal_tolerance=1.0 * s, time_limit=60.0)
 
@@ -130,12 +158,154 @@ def generate_line(seed: int, params: GeneratorParams = GeneratorParams()) -> Sce
                     goal_tolerance=1.0 * s, time_limit=60.0)
 
 
-GENERATORS = {'square': generate_square, 'line': generate_line}
+# --- the harder families -----------------------------------------------------------------
+# Each is seeded and checked solvable by the A* search on the true map before it is returned:
+# a path exists whose rear axle keeps half the car's width plus the margin from every obstacle.
+
+SOLVE_ATTEMPTS = 50
+
+
+def solvable(scenario: Scenario, params: GeneratorParams) -> bool:
+    """Whether the A* search finds a way from start to goal for the car of `params`."""
+    clear = params.footprint_width / 2 + params.margin
+    search = SearchParams(resolution=params.search_resolution * params.scale, inflation=clear,
+                          preferred_clearance=clear + params.scale)
+    return grid_path(scenario.start, scenario.goal, scenario.obstacles, scenario.bounds, search) is not None
+
+
+def _first_solvable(name: str, seed: int, params: GeneratorParams, attempt_fn) -> Scenario:
+    """Return the first solvable scenario `attempt_fn(rng)` makes from the seed's random stream.
+
+    An attempt that returns None (it could not place what the family asks for) is skipped.
+    """
+    for attempt in range(SOLVE_ATTEMPTS):
+        scenario = attempt_fn(np.random.default_rng([seed, attempt]))
+        if scenario is not None and solvable(scenario, params):
+            return replace(scenario, name=f'{name}_{seed}')
+    raise RuntimeError(f'{name}: no solvable scenario for seed {seed} in {SOLVE_ATTEMPTS} attempts')
+
+
+def _line_world(params: GeneratorParams, name: str, start, goal, obstacles) -> Scenario:
+    s = params.scale
+    length = 40.0 * s
+    return Scenario(name=name, start=np.asarray(start, dtype=float), goal=np.asarray(goal, dtype=float),
+                    obstacles=obstacles, bounds=np.array([-10 * s, -15 * s, length + 10 * s, 15 * s]),
+                    goal_tolerance=1.0 * s, time_limit=60.0)
+
+
+def generate_line_large(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the line with the square's obstacle sizes and lateral jitter up to +-4 m."""
+    s = params.scale
+
+    def attempt(rng):
+        start, goal = np.array([0.0, 0.0, 0.0]), np.array([40.0 * s, 0.0, 0.0])
+        total = int(rng.integers(params.min_obstacles, params.max_obstacles + 1))
+        placed: list = []
+        spacing = dict(radii=(params.min_radius * s, params.max_radius * s), min_gap=params.line_min_gap * s,
+                       endpoint_clearance=params.endpoint_clearance * s, start=start, goal=goal, placed=placed)
+        for x in np.linspace(0.15, 0.85, total) * 40.0 * s:
+            _place(rng, lambda x=x: np.array([x + rng.uniform(-1, 1) * s,
+                                              rng.uniform(-1, 1) * params.large_lateral_offset * s]), 1, **spacing)
+        obstacles = [_random_obstacle(rng, c, r, params.polygon_fraction) for c, r in placed]
+        return _line_world(params, 'line_large', start, goal, obstacles)
+    return _first_solvable('line_large', seed, params, attempt)
+
+
+def generate_dense(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the square with 8-12 obstacles, half of them in the diagonal corridor."""
+    def attempt(rng):
+        scenario = _square(rng, 'dense', params, params.dense_min_obstacles, params.dense_max_obstacles,
+                           params.dense_min_gap, corridor_share=0.5)
+        return scenario if len(scenario.obstacles) >= params.dense_min_obstacles else None
+    return _first_solvable('dense', seed, params, attempt)
+
+
+def generate_gap(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the line with two obstacles across the way and a gap between them.
+
+    The gap is passable by gap_extra (0.3-1.0 m) beyond the car's width plus twice the margin,
+    or, in a share `gap_blocked_fraction` of the seeds, narrower than that: then the car must go
+    around. Each obstacle is a circle or a box whose face towards the gap is its edge.
+    """
+    s = params.scale
+    clear = params.footprint_width + 2 * params.margin
+
+    def attempt(rng):
+        start, goal = np.array([0.0, 0.0, 0.0]), np.array([40.0 * s, 0.0, 0.0])
+        blocked = rng.random() < params.gap_blocked_fraction
+        extra = rng.uniform(-params.gap_extra_max, -params.gap_extra_min) if blocked else \
+            rng.uniform(params.gap_extra_min, params.gap_extra_max)
+        width = max(clear + extra * s, 0.2 * s)
+        x = rng.uniform(0.4, 0.6) * 40.0 * s
+        centre = rng.uniform(-1.5, 1.5) * s
+        obstacles = []
+        for side in (-1.0, 1.0):
+            edge = centre + side * width / 2
+            if rng.random() < 0.5:
+                radius = rng.uniform(params.min_radius, params.max_radius) * s
+                obstacles.append(Circle([x, edge + side * radius], radius))
+            else:
+                along, across = rng.uniform(1.5, 5.0) * s, rng.uniform(2.0, 5.0) * s
+                obstacles.append(ConvexPolygon.rectangle(x, edge + side * across / 2, along, across))
+        return _line_world(params, 'gap', start, goal, obstacles)
+    return _first_solvable('gap', seed, params, attempt)
+
+
+def generate_trap(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the line with a cul-de-sac facing the start on the way to the goal.
+
+    Three walls (two sides and a back) make a U 4-7 m wide and 4-8 m deep, open towards the
+    start; the straight way to the goal leads into it. The car must avoid it or back out.
+    """
+    s = params.scale
+
+    def attempt(rng):
+        start, goal = np.array([0.0, 0.0, 0.0]), np.array([40.0 * s, 0.0, 0.0])
+        inner, depth = rng.uniform(4.0, 7.0) * s, rng.uniform(4.0, 8.0) * s
+        thickness = rng.uniform(0.5, 1.0) * s
+        mouth = rng.uniform(0.35, 0.5) * 40.0 * s
+        centre = rng.uniform(-1.0, 1.0) * s
+        yaw = rng.uniform(-0.3, 0.3)
+        outer = inner + 2 * thickness
+        pieces = [(depth / 2, centre + (inner + thickness) / 2, depth, thickness),     # left wall
+                  (depth / 2, centre - (inner + thickness) / 2, depth, thickness),     # right wall
+                  (depth + thickness / 2, centre, thickness, outer)]                   # back wall
+        c, sn = np.cos(yaw), np.sin(yaw)
+        obstacles = []
+        for along, across, length, width in pieces:
+            local = np.array([along, across - centre])
+            x = mouth + c * local[0] - sn * local[1]
+            y = centre + sn * local[0] + c * local[1]
+            obstacles.append(ConvexPolygon.rectangle(x, y, length, width, yaw))
+        return _line_world(params, 'trap', start, goal, obstacles)
+    return _first_solvable('trap', seed, params, attempt)
+
+
+def generate_reverse_start(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the square with the start heading pointing away from the goal (90-180 deg).
+
+    The world is 10 m larger on every side than the square's, room to turn round.
+    """
+    s = params.scale
+
+    def attempt(rng):
+        base = _square(rng, 'reverse_start', params, params.min_obstacles, params.max_obstacles, params.min_gap,
+                       corridor_share=None)
+        start = base.start.copy()
+        heading = np.arctan2(base.goal[1] - start[1], base.goal[0] - start[0])
+        start[2] = wrap_angle(heading + rng.choice([-1.0, 1.0]) * rng.uniform(np.pi / 2, np.pi))
+        return replace(base, start=start, bounds=base.bounds + np.array([-10, -10, 10, 10]) * s)
+    return _first_solvable('reverse_start', seed, params, attempt)
+
+
+# Every scenario family by name: the paper's square, our line, and the harder ones.
+FAMILIES = {'square': generate_square, 'line': generate_line, 'line_large': generate_line_large,
+            'dense': generate_dense, 'gap': generate_gap, 'trap': generate_trap,
+            'reverse_start': generate_reverse_start}
 
 
 def make_scenario(spec: str, seed: int = 0, params: GeneratorParams = GeneratorParams()) -> Scenario:
-    """'square' / 'line' (generated with the seed), an embedded name, or a YAML file path."""
-    if spec in GENERATORS:
-        return GENERATORS[spec](seed, params)
+    """Make a family's scenario (generated with the seed), an embedded one by name, or a YAML file's."""
+    if spec in FAMILIES:
+        return FAMILIES[spec](seed, params)
     return load_scenario(spec)
-
