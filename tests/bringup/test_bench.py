@@ -17,7 +17,7 @@ def test_quick_tables_run_prints_the_papers_tables_and_resumes_from_its_journal(
     assert '| Neural Dubins + MDD-I | ' in printed.out and '(0.86)' in printed.out and '(0.76)' in printed.out
     rows = json.loads(first.read_text())
     assert {(r['planner'], r['scenario']) for r in rows} == {
-        (p, k) for p, _ in tables.QUICK_PAIRS for k in tables.SCENARIOS}
+        (p, k) for p, _ in tables.QUICK_PAIRS for k in tables.PAPER_FAMILIES}
     for row in rows:
         assert row['runs'] == 3 and row['collisions'] == 0 and 0.0 <= row['success_rate'] <= 1.0
         assert row['min_clearance_m'] > 0.0

@@ -15,6 +15,7 @@ BENCHES = {
     'perception': 'nmpcb_evaluation.bench.perception',
     'planner': 'nmpcb_evaluation.bench.planner',
     'tables': 'nmpcb_evaluation.bench.tables',
+    'graph': 'nmpcb_evaluation.bench.graph',
     'soak': 'nmpcb_evaluation.bench.soak',
 }
 
@@ -95,6 +96,13 @@ def _cmd_params(args: argparse.Namespace) -> int:
     return 1 if unknown else 0
 
 
+def _cores(text: str) -> list:
+    try:
+        return [int(c) for c in text.split(',') if c.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'cores are a comma-separated list of numbers, got {text!r}')
+
+
 def _print_rows(rows: list) -> None:
     for row in rows:
         print('  '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in row.items()))
@@ -109,7 +117,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     extra = {name: value for name, value in (('minutes', args.minutes), ('perception', args.perception),
                                              ('journal', args.journal), ('config', args.config),
                                              ('scale', args.scale), ('pairs', args.pairs),
-                                             ('scenarios', args.runs)) if value}
+                                             ('scenarios', args.runs), ('families', args.families),
+                                             ('cores', args.cores)) if value}
     unsupported = [name for name in extra if name not in inspect.signature(module.run_bench).parameters]
     if unsupported:
         print(f'nmpcb bench {args.which}: --{unsupported[0]} does not apply to this benchmark', file=sys.stderr)
@@ -209,11 +218,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--minutes', type=float, help='soak: how long to run (default 30)')
     bench.add_argument('--perception', action='store_true',
                        help='tables: obstacles through simulated scans and the perception core, not known')
-    bench.add_argument('--journal', help='controller, tables: JSONL of finished runs; a rerun with it resumes')
-    bench.add_argument('--config', help='tables: the car and node settings of this config (default sim_paper)')
+    bench.add_argument('--journal', help='controller, tables, graph: JSONL of finished runs; a rerun with it resumes')
+    bench.add_argument('--config', help='tables, graph: the car and node settings of this config (default sim_paper)')
     bench.add_argument('--scale', type=float, help='tables: world scale of the generated scenarios (default 1)')
-    bench.add_argument('--pairs', nargs='+', metavar='PLANNER+CONTROLLER', help='tables: only these pairs')
-    bench.add_argument('--runs', type=int, help='controller, tables: scenarios of each kind (default 20, 50)')
+    bench.add_argument('--pairs', nargs='+', metavar='PLANNER+CONTROLLER', help='tables, graph: only these pairs')
+    bench.add_argument('--runs', type=int,
+                       help='controller, tables, graph: scenarios of each kind (default 20, 50, 50)')
+    bench.add_argument('--families', nargs='+', metavar='FAMILY',
+                       help='tables, graph: scenario families (square line line_large dense gap trap reverse_start; '
+                            'default: tables square line, graph all)')
+    bench.add_argument('--cores', type=_cores, metavar='LIST',
+                       help='graph: pin every node to these cores, e.g. 0 or 0,1')
     bench.set_defaults(func=_cmd_bench)
     return parser
 

@@ -1,52 +1,47 @@
-"""`nmpcb demo` and `nmpcb robot`: start the graph, watch it, stop it, report."""
+"""`nmpcb demo` and `nmpcb robot`: start the graph, watch it, stop it, report.
+
+`run_scenario(GraphRun(...))` is one run of the graph, what `nmpcb demo` and `nmpcb bench graph`
+both start: the nodes as processes, a monitor of the simulator's status and diagnostics, and at
+the end the bag's offline check, each node's CPU time per control cycle while the car drove
+and its peak memory.
+"""
 from __future__ import annotations
 
 import datetime
 import json
 import sys
 import threading
+import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
-from nmpcb_bringup.graph import CONTROLLER, GraphChoice, NotInstalled, build_graph
+from nmpcb_bringup.graph import CONTROLLER, SIM, GraphChoice, NotInstalled, build_graph
 from nmpcb_bringup.launcher import ProcessGroup, crashed, ros_environment
+from nmpcb_bringup.procstat import cpu_seconds, peak_rss_mb
 from nmpcb_common.config import config_path
 from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS
-from nmpcb_common.scenario import ScenarioError
+from nmpcb_common.scenario import Scenario, ScenarioError
 from nmpcb_sim.generators import FAMILIES, load_scenario, make_scenario
 
 END_STATES = {'goal_reached', 'collision', 'timeout', 'out_of_bounds'}
 STARTUP_ALLOWANCE_S = 30.0
+# The control period CPU time is counted in (the controller's 10 Hz).
+CONTROL_PERIOD_S = 0.1
+# The car counts as driving above this speed [m/s]: CPU is counted from then on.
+MOVING_SPEED = 0.05
+# How long to wait after the end state for the simulator's last diagnostics [s].
+FINAL_DIAGNOSTICS_S = 2.0
 
 
 def default_run_dir() -> Path:
-    """runs/<date>-<time> under the current directory, as ros2 bag names its bags."""
+    """Return runs/<date>-<time> under the current directory, as ros2 bag names its bags."""
     return Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-
-
-def _proc_status_mb(pid: int, field: str) -> Optional[float]:
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith(field + ':'):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
-def peak_rss_mb(pid: int) -> Optional[float]:
-    """Peak resident memory (VmHWM) of a live process, in MiB."""
-    return _proc_status_mb(pid, 'VmHWM')
-
-
-def resident_mb(pid: int) -> Optional[float]:
-    """Return the current resident memory (VmRSS) of a live process, in MiB."""
-    return _proc_status_mb(pid, 'VmRSS')
 
 
 class StatusMonitor:
@@ -59,6 +54,8 @@ class StatusMonitor:
         self.status = 'starting'
         self.status_count = 0
         self.controller_values: Dict[str, str] = {}
+        self.sim_values: Dict[str, str] = {}
+        self.sim_values_count = 0
         self.node.create_subscription(String, 'sim/status', self._on_status, LATCHED_QOS)
         self.node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, RELIABLE_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -72,8 +69,19 @@ class StatusMonitor:
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.split('/')[-1] == CONTROLLER:
+            node = status.name.split('/')[-1]
+            if node == CONTROLLER:
                 self.controller_values = {kv.key: kv.value for kv in status.values}
+            elif node == SIM:
+                self.sim_values = {kv.key: kv.value for kv in status.values}
+                self.sim_values_count += 1
+
+    def sim_number(self, key: str) -> Optional[float]:
+        """Return a number of the simulator's latest diagnostics (None when it has not reported it)."""
+        try:
+            return float(self.sim_values[key])
+        except (KeyError, ValueError):
+            return None
 
     def controller_fallbacks(self) -> int:
         """Fallbacks the controller counted, whatever their reason (braking is a consequence)."""
@@ -104,20 +112,120 @@ def _prepare_scenario(spec: str, seed: int, out: Path) -> tuple:
     return load_scenario(spec), spec
 
 
-def _check_bag(bag: Path, config: Path, scenario, out: Path) -> dict:
+def _check_bag(bag: Path, config: Path, scenario, out: Path, plots: bool) -> dict:
     """`nmpcb check` on the bag the run wrote; its verdict goes into the run summary."""
     from nmpcb_bag.check import CheckLimits, run_check, vehicle_from_config
     from nmpcb_bag.reader import BagError
     limits = CheckLimits(goal_tolerance=scenario.goal_tolerance) if scenario else CheckLimits()
     try:
-        result, _ = run_check(bag, vehicle_from_config(config), out, limits)
+        result, _ = run_check(bag, vehicle_from_config(config), out, limits, plots=plots)
     except BagError as err:
         return {'passed': False, 'failures': [f'bag unreadable: {err}']}
     return {k: result.get(k) for k in ('passed', 'failures', 'min_clearance_m', 'control_rate_hz',
                                        'missed_cycles', 'solve_ms', 'scan_to_command_ms', 'plots')}
 
 
+@dataclass
+class GraphRun:
+    """One run of the graph: the nodes `choice` names, on `scenario` when the simulator runs."""
+
+    choice: GraphChoice
+    scenario: Optional[Scenario]         # None: no simulator (`nmpcb robot`)
+    out: Path                            # logs, bag, check.json and plots, summary.json
+    scenario_ref: str = ''               # what the simulator loads (default: the scenario dumped to out)
+    domain_id: Optional[int] = None      # default: the environment's (42 unless set)
+    cpus: Optional[Tuple[int, ...]] = None
+    quiet: bool = False                  # node output to the log files only
+    plots: bool = True
+
+
+def _cpu_now(group: ProcessGroup) -> Dict[str, Optional[float]]:
+    return {name: cpu_seconds(proc.pid) for name, proc in group.processes.items()}
+
+
+def run_scenario(run: GraphRun) -> dict:
+    """Start the graph, wait for an end state (or Ctrl-C, or a node dying), stop it; the summary.
+
+    NotInstalled when a node's package is missing.
+    """
+    with_sim = run.scenario is not None
+    choice = run.choice
+    out = run.out
+    out.mkdir(parents=True, exist_ok=True)
+    if with_sim:
+        scenario_ref = run.scenario_ref
+        if not scenario_ref:
+            scenario_ref = str(out / f'{run.scenario.name}.yaml')
+            run.scenario.dump(Path(scenario_ref))
+        choice.sim_parameters = {**(choice.sim_parameters or {}), 'scenario': scenario_ref}
+    specs = build_graph(choice, with_sim)
+    for spec in specs:
+        spec.cpus = run.cpus
+    env = ros_environment(domain_id=run.domain_id)
+    if not run.quiet:
+        print(f'nmpcb: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} '
+              f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; '
+              f'nodes: {", ".join(s.name for s in specs)}; output: {out}', file=sys.stderr)
+    summary: dict = {'config': str(choice.config), 'nodes': [s.name for s in specs], 'output': str(out)}
+    monitor = StatusMonitor(int(env['ROS_DOMAIN_ID'])) if with_sim else None
+    interrupted = False
+    # (wall time, each node's CPU seconds) when the car first moved.
+    driving: Optional[Tuple[float, Dict[str, Optional[float]]]] = None
+    output = open(out / 'graph.log', 'w') if run.quiet else sys.stdout
+    with ProcessGroup(env, output=output, log_dir=out) as group:
+        for spec in specs:
+            group.start(spec)
+        limit = (run.scenario.time_limit + STARTUP_ALLOWANCE_S) if with_sim else float('inf')
+
+        def done() -> bool:
+            nonlocal driving
+            if monitor is None:
+                return False
+            speed = monitor.sim_number('speed_mps')
+            if driving is None and speed is not None and abs(speed) > MOVING_SPEED:
+                driving = (time.monotonic(), _cpu_now(group))
+            return monitor.status in END_STATES
+        try:
+            group.wait(done, timeout=limit)
+        except KeyboardInterrupt:
+            interrupted = True
+        ended = (time.monotonic(), _cpu_now(group))
+        rss = {name: peak_rss_mb(proc.pid) for name, proc in group.processes.items()}
+        if monitor is not None and monitor.status in END_STATES:
+            # The simulator's diagnostics of the end state: time, clearance, watchdog brakes.
+            seen = monitor.sim_values_count
+            group.wait(lambda: monitor.sim_values_count > seen and monitor.sim_values.get('outcome') == monitor.status,
+                       timeout=FINAL_DIAGNOSTICS_S)
+        died_early = group.dead()
+        exit_codes = group.stop()
+    if run.quiet:
+        output.close()
+    if monitor is not None:
+        summary['outcome'] = monitor.status
+        summary['time_to_goal_s'] = monitor.sim_number('run_time_s') if monitor.status == 'goal_reached' else None
+        summary['run_time_s'] = monitor.sim_number('run_time_s')
+        summary['min_clearance_m'] = monitor.sim_number('min_clearance_m')
+        summary['watchdog_stops'] = monitor.sim_number('watchdog_stops')
+        monitor.close()
+    if driving is not None and ended[0] > driving[0]:
+        cycles = (ended[0] - driving[0]) / CONTROL_PERIOD_S
+        summary['cpu_ms_per_cycle'] = {name: 1e3 * (ended[1][name] - driving[1][name]) / cycles
+                                       for name in ended[1] if ended[1][name] is not None
+                                       and driving[1].get(name) is not None}
+        summary['driving_s'] = ended[0] - driving[0]
+    failed_nodes = crashed(exit_codes)
+    if died_early:
+        failed_nodes.update({n: c for n, c in died_early.items() if n not in failed_nodes and c != 0})
+    summary.update({'exit_codes': exit_codes, 'crashed': failed_nodes, 'peak_rss_mb': rss,
+                    'graph_peak_rss_mb': sum(v for v in rss.values() if v), 'interrupted': interrupted})
+    if choice.record_dir is not None and choice.record_dir.exists():
+        summary['check'] = _check_bag(choice.record_dir, choice.config, run.scenario, out, run.plots)
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2))
+    return summary
+
+
 def run_graph(args, with_sim: bool) -> int:
+    """Run `nmpcb demo` (with the simulator) or `nmpcb robot`; the exit code."""
     out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -125,63 +233,28 @@ def run_graph(args, with_sim: bool) -> int:
     except FileNotFoundError as err:
         print(f'nmpcb: {err}', file=sys.stderr)
         return 2
-    sim_parameters: Dict[str, object] = {'seed': args.seed}
-    scenario = None
+    scenario, scenario_ref = None, ''
     if with_sim:
         try:
             scenario, scenario_ref = _prepare_scenario(args.scenario, args.seed, out)
         except ScenarioError as err:
             print(f'nmpcb: {err}', file=sys.stderr)
             return 2
-        sim_parameters['scenario'] = scenario_ref
     choice = GraphChoice(config=config, planner=args.planner, controller=args.controller,
                          perception=not args.ground_truth,
                          record_dir=None if args.no_record else out / 'bag',
-                         sim_parameters=sim_parameters, ackermann_adapter=args.ackermann_adapter)
+                         sim_parameters={'seed': args.seed}, ackermann_adapter=args.ackermann_adapter)
     try:
-        specs = build_graph(choice, with_sim)
+        summary = run_scenario(GraphRun(choice, scenario, out, scenario_ref=scenario_ref))
     except NotInstalled as err:
         print(err, file=sys.stderr)
         return 2
-    env = ros_environment()
-    print(f'nmpcb: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} '
-          f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; '
-          f'nodes: {", ".join(s.name for s in specs)}; output: {out}', file=sys.stderr)
-    summary = {'config': str(config), 'nodes': [s.name for s in specs], 'output': str(out)}
-    monitor = StatusMonitor(int(env['ROS_DOMAIN_ID'])) if with_sim else None
-    interrupted = False
-    rss: Dict[str, Optional[float]] = {}
-    with ProcessGroup(env, log_dir=out) as group:
-        for spec in specs:
-            group.start(spec)
-        limit = (scenario.time_limit + STARTUP_ALLOWANCE_S) if scenario else float('inf')
-        try:
-            if monitor is not None:
-                group.wait(lambda: monitor.status in END_STATES, timeout=limit)
-            else:
-                group.wait(lambda: False, timeout=limit)
-        except KeyboardInterrupt:
-            interrupted = True
-        rss = {name: peak_rss_mb(proc.pid) for name, proc in group.processes.items()}
-        died_early = group.dead()
-        exit_codes = group.stop()
-    if monitor is not None:
-        summary['outcome'] = monitor.status
-        monitor.close()
-    failed_nodes = crashed(exit_codes)
-    if died_early:
-        failed_nodes.update({n: c for n, c in died_early.items() if n not in failed_nodes and c != 0})
-    summary.update({'exit_codes': exit_codes, 'crashed': failed_nodes, 'peak_rss_mb': rss,
-                    'graph_peak_rss_mb': sum(v for v in rss.values() if v), 'interrupted': interrupted})
-    if choice.record_dir is not None and choice.record_dir.exists():
-        summary['check'] = _check_bag(choice.record_dir, config, scenario, out)
-    (out / 'summary.json').write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
     print(f'nmpcb: bag {choice.record_dir}, plots and check.json in {out}', file=sys.stderr)
-    if interrupted:
+    if summary['interrupted']:
         return 130
-    if failed_nodes:
-        print(f'nmpcb: node(s) crashed: {failed_nodes}', file=sys.stderr)
+    if summary['crashed']:
+        print(f'nmpcb: node(s) crashed: {summary["crashed"]}', file=sys.stderr)
         return 1
     if with_sim:
         checked = summary.get('check', {}).get('passed', True)

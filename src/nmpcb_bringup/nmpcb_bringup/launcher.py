@@ -16,7 +16,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, TextIO
+from typing import Callable, Dict, List, Optional, TextIO, Tuple
 
 import yaml
 
@@ -51,6 +51,8 @@ class NodeSpec:
     # Added to the process's nice value: a background node (the recorder) then yields the CPU
     # to the sensing-planning-control chain when the cores are busy.
     niceness: int = 0
+    # The cores the process may run on (None: any), to run the graph on a small CPU budget.
+    cpus: Optional[Tuple[int, ...]] = None
 
     def command(self, overrides_dir: Path) -> List[str]:
         """Return the node's command line.
@@ -72,12 +74,14 @@ class NodeSpec:
         return cmd
 
 
-def _child_setup(niceness: int) -> Callable[[], None]:
+def _child_setup(spec: 'NodeSpec') -> Callable[[], None]:
     def setup() -> None:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)   # die with the launcher
-        if niceness:
-            os.nice(niceness)
+        if spec.niceness:
+            os.nice(spec.niceness)
+        if spec.cpus:
+            os.sched_setaffinity(0, spec.cpus)
     return setup
 
 
@@ -105,7 +109,7 @@ class ProcessGroup:
             raise ValueError(f'node {spec.name!r} already started')
         proc = subprocess.Popen(spec.command(Path(self._overrides_dir.name)), env=self.env, stdin=subprocess.DEVNULL,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                bufsize=1, preexec_fn=_child_setup(spec.niceness), start_new_session=True)
+                                bufsize=1, preexec_fn=_child_setup(spec), start_new_session=True)
         self.processes[spec.name] = proc
         log_file = open(self.log_dir / f'{spec.name}.log', 'w') if self.log_dir else None
         thread = threading.Thread(target=self._pump, args=(spec.name, proc, log_file), daemon=True)

@@ -204,7 +204,7 @@ class AckermannSim(Node):
         outcome = self.sim.outcome
         failed = outcome in (Outcome.COLLISION, Outcome.OUT_OF_BOUNDS)
         if outcome != self._last_outcome:
-            report = (f'outcome: {outcome.value} at t={self.sim.time:.2f} s, '
+            report = (f'outcome: {outcome.value} at t={self.sim.run_time:.2f} s of the run, '
                       f'min clearance {self.sim.min_clearance:.3f} m')
             if failed:
                 self.get_logger().error(report)
@@ -216,6 +216,7 @@ class AckermannSim(Node):
             self.goal_pub.publish(self._goal_msg)
         self.diag.set('outcome', outcome.value)
         self.diag.set('sim_time_s', self.sim.time)
+        self.diag.set('run_time_s', self.sim.run_time)
         self.diag.set('min_clearance_m', self.sim.min_clearance)
         self.diag.set('watchdog_stops', self.sim.watchdog_stops)
         self.diag.set('speed_mps', float(self.sim.state[2]))

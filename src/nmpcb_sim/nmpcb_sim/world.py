@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import Optional
 
 import numpy as np
 
@@ -39,7 +40,11 @@ class SimParams:
 
 
 class Simulator:
-    """Lock-step simulation; `time` is simulated seconds since the start."""
+    """Lock-step simulation; `time` is simulated seconds since the start.
+
+    The run's clock (`run_time`, what the time limit counts) starts with the first accepted
+    command: a stack that is still starting up does not eat into it.
+    """
 
     def __init__(self, scenario: Scenario, vehicle: VehicleParams, params: SimParams = SimParams()):
         self.scenario = scenario
@@ -57,6 +62,7 @@ class Simulator:
         self._target_speed = 0.0
         self._target_steer = 0.0
         self._last_command_time = -math.inf
+        self.first_command_time: Optional[float] = None
         self._watchdog_active = True
         centres = [o.centroid for o in scenario.obstacles]
         self._centres = np.array(centres).reshape(-1, 2)
@@ -81,6 +87,8 @@ class Simulator:
         self._target_speed = float(np.clip(speed, v.min_speed, v.max_speed))
         self._target_steer = v.steering_for(speed, yaw_rate, self._target_steer)
         self._last_command_time = self.time
+        if self.first_command_time is None:
+            self.first_command_time = self.time
         self._watchdog_active = False
 
     def _reject(self) -> None:
@@ -133,8 +141,13 @@ class Simulator:
         if self.outcome is Outcome.RUNNING:
             if np.hypot(*(self.scenario.goal[:2] - [x, y])) <= self.scenario.goal_tolerance:
                 self.outcome = Outcome.GOAL_REACHED
-            elif self.time >= self.scenario.time_limit:
+            elif self.run_time >= self.scenario.time_limit:
                 self.outcome = Outcome.TIMEOUT
+
+    @property
+    def run_time(self) -> float:
+        """Simulated seconds since the first command (0 before it)."""
+        return 0.0 if self.first_command_time is None else self.time - self.first_command_time
 
     @property
     def yaw_rate(self) -> float:

@@ -14,9 +14,10 @@ from typing import Dict, List
 
 from std_msgs.msg import String
 
-from nmpcb_bringup.demo import END_STATES, StatusMonitor, resident_mb
+from nmpcb_bringup.demo import END_STATES, StatusMonitor
 from nmpcb_bringup.graph import GraphChoice, build_graph
 from nmpcb_bringup.launcher import ProcessGroup, crashed, ros_environment
+from nmpcb_bringup.procstat import resident_mb
 from nmpcb_common.config import config_path
 from nmpcb_common.node import LATEST_QOS
 from nmpcb_sim.generators import make_scenario

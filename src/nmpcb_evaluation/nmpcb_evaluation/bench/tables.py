@@ -17,6 +17,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from nmpcb_common.config import config_params, config_path
+from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller import formulations
 from nmpcb_controller.controller import MpcController
@@ -27,11 +28,12 @@ from nmpcb_perception.params import PerceptionParams
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE
 from nmpcb_planner.planner import PlannerParams
 from nmpcb_planner.rda import RdaParams, closed_loop_planner
-from nmpcb_sim.generators import GeneratorParams, generate_line, generate_square
+from nmpcb_sim.generators import FAMILIES, GeneratorParams
 from nmpcb_sim.lidar import LidarParams
 from nmpcb_sim.world import SimParams
 
-SCENARIOS = {'square': generate_square, 'line': generate_line}
+# The paper's two families; `families` chooses others (nmpcb_sim.generators.FAMILIES).
+PAPER_FAMILIES = ('square', 'line')
 # (planner, controller): the paper's four rows and the obstacle-unaware baselines.
 PAIRS = [('rda', 'mpc_dcbf'), ('rda', 'mdd1'), ('neural_dubins', 'mdd1'), ('neural_dubins', 'mdd2'),
          ('dubins', 'mdd1'), ('rda_dubins', 'mdd1')]
@@ -96,6 +98,17 @@ def make_planner(name: str, setup: Setup) -> Callable:
     raise ValueError(f'unknown planner {name!r}')
 
 
+def scenario_of(kind: str, seed: int, config: str = 'sim_paper', scale: float = 1.0) -> Scenario:
+    """Return the benchmarks' scenario `seed` of a family, for the car of `config`, at `scale`.
+
+    Seeds start at EVALUATION_SEED_BASE: no run replays a training instance. The car's width
+    and the controller's margin are the config's (what the gap family calls passable).
+    """
+    setup = Setup.of(config)
+    params = GeneratorParams(scale=scale, footprint_width=setup.vehicle.width, margin=setup.mpc.clearance_margin)
+    return FAMILIES[kind](EVALUATION_SEED_BASE + seed, params)
+
+
 def planner_available(name: str) -> bool:
     try:
         make_planner(name, Setup.of('sim_paper'))
@@ -121,7 +134,7 @@ def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
                        MpcController(replace(setup.mpc, **formulations.parameter_overrides(formulation)),
                                      setup.vehicle))
     planner, controller = _cache[key]
-    scenario = SCENARIOS[kind](EVALUATION_SEED_BASE + seed, GeneratorParams(scale=scale))
+    scenario = scenario_of(kind, seed, config, scale)
     perception = SimulatedPerception(setup.lidar, setup.perception, seed) if perceived else None
     record = run_closed_loop(scenario, setup.vehicle, controller, planner, sim_params=setup.sim,
                              perception=perception)
@@ -131,6 +144,7 @@ def _run(job: Tuple[str, str, str, int, bool, str, float]) -> dict:
     return {'planner': planner_name, 'controller': formulation, 'scenario': kind, 'seed': seed,
             'obstacles': 'perceived' if perceived else 'known', 'config': config, 'scale': scale,
             'outcome': record.outcome, 'success': record.success,
+            'time_to_goal_s': record.time if record.success else None,
             'planner_ms': float(planner_ms.mean()) if planner_ms.size else 0.0,
             'controller_ms': float(controller_ms.mean()) if controller_ms.size else 0.0,
             'max_step_ms': float((planner_ms[:steps] + controller_ms[:steps]).max()) if steps else 0.0,
@@ -144,6 +158,7 @@ def summarise(runs: List[dict]) -> dict:
             'planner_ms': float(np.mean([r['planner_ms'] for r in ok])) if ok else None,
             'controller_ms': float(np.mean([r['controller_ms'] for r in ok])) if ok else None,
             'mean_max_ms': float(np.mean([r['max_step_ms'] for r in ok])) if ok else None,
+            'time_to_goal_s': float(np.mean([r['time_to_goal_s'] for r in ok])) if ok else None,
             'min_clearance_m': float(min(r['min_clearance_m'] for r in runs)),
             'collisions': sum(r['outcome'] == 'collision' for r in runs),
             'failures': sum(r['failures'] for r in runs),
@@ -153,14 +168,18 @@ def summarise(runs: List[dict]) -> dict:
 
 def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
               journal: Optional[str] = None, config: str = 'sim_paper', scale: float = 1.0,
-              pairs: Optional[List[str]] = None) -> list:
+              pairs: Optional[List[str]] = None, families: Optional[List[str]] = None) -> list:
     """Rows per pair and scenario kind.
 
     With `perception` the obstacles reach planner and controller through simulated scans and
     the perception core instead of being known; the car and every node's settings from
     `config`, the scenarios generated at `scale`; `pairs` as 'planner+controller' (default: all
-    that exist, or the quick ones).
+    that exist, or the quick ones); `families` the scenario families (default: square and line).
     """
+    kinds = list(families or PAPER_FAMILIES)
+    unknown_families = [k for k in kinds if k not in FAMILIES]
+    if unknown_families:
+        raise ValueError(f'unknown family {unknown_families[0]!r}; families: {", ".join(FAMILIES)}')
     count = 3 if quick else scenarios
     chosen = [tuple(p.split('+')) for p in pairs] if pairs else (QUICK_PAIRS if quick else PAIRS)
     unknown = [p for p in chosen if p not in PAIRS]
@@ -168,12 +187,12 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
         raise ValueError(f"unknown pair {'+'.join(unknown[0])}; pairs: {', '.join('+'.join(p) for p in PAIRS)}")
     chosen = [p for p in chosen if planner_available(p[0])]
     jobs = [(planner, controller, kind, seed, perception, config, scale) for planner, controller in chosen
-            for kind in SCENARIOS for seed in range(count)]
+            for kind in kinds for seed in range(count)]
     runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal)
     pairs = chosen
     rows = []
     for planner, controller in pairs:
-        for kind in SCENARIOS:
+        for kind in kinds:
             subset = [r for r in runs if (r['planner'], r['controller'], r['scenario']) == (planner, controller, kind)]
             paper = PAPER.get((kind, planner, controller)) if (config, scale) == ('sim_paper', 1.0) else None
             rows.append({'bench': 'tables', 'obstacles': 'perceived' if perception else 'known',
@@ -188,25 +207,30 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
     return rows
 
 
+TITLES = {'square': 'Table I: random square scenarios', 'line': 'Table II: random line scenarios'}
+
+
 def markdown(rows: List[dict]) -> str:
-    """Tables I and II in the paper's layout, ours (paper in parentheses)."""
+    """Render Tables I and II in the paper's layout, ours (paper in parentheses); a table per other family."""
     def cell(value, paper, fmt):
         ours = '–' if value is None else fmt.format(value)
         return ours if paper is None else f'{ours} ({fmt.format(paper)})'
     out = []
     perceived = any(r.get('obstacles') == 'perceived' for r in rows)
     how = 'obstacles perceived through simulated scans' if perceived else 'obstacles known'
-    for kind, title in (('square', 'Table I: random square scenarios'), ('line', 'Table II: random line scenarios')):
+    for kind in dict.fromkeys(r['scenario'] for r in rows):
+        title = TITLES.get(kind, f'{kind} scenarios')
         out += [f'**{title}**, {how} — ours (paper)', '',
-                '| planner + controller | success rate | planner | controller | max | collisions | min clearance '
-                '| fallbacks |',
-                '|---|---|---|---|---|---|---|---|']
+                '| planner + controller | success rate | planner | controller | max | time to goal | collisions '
+                '| min clearance | fallbacks |',
+                '|---|---|---|---|---|---|---|---|---|']
         for r in (r for r in rows if r['scenario'] == kind):
+            to_goal = '–' if r['time_to_goal_s'] is None else f"{r['time_to_goal_s']:.1f} s"
             out.append(f"| {NAMES[r['planner']]} + {NAMES[r['controller']]} "
                        f"| {cell(r['success_rate'], r['paper_success_rate'], '{:.2f}')} "
                        f"| {cell(r['planner_ms'], r['paper_planner_ms'], '{:.1f} ms')} "
                        f"| {cell(r['controller_ms'], r['paper_controller_ms'], '{:.1f} ms')} "
-                       f"| {cell(r['mean_max_ms'], r['paper_max_ms'], '{:.1f} ms')} "
+                       f"| {cell(r['mean_max_ms'], r['paper_max_ms'], '{:.1f} ms')} | {to_goal} "
                        f"| {r['collisions']}/{r['runs']} | {r['min_clearance_m']:.2f} m | {r['fallbacks']} |")
         out.append('')
     return '\n'.join(out)
