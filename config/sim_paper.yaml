@@ -85,6 +85,21 @@ neural_dubins_planner:
     planner.goal_tolerance: 1.0    # m, within this distance the goal is reached and the plan holds
     planner.threads: 1             # torch CPU threads
     planner.torchscript: false     # run the network's encoders (reference path, grid) compiled to TorchScript; the per-step decoder tick runs in numpy either way
+    planner.recovery.enabled: true                # detect deadlocks and recover from them (off: the planner alone)
+    planner.recovery.progress_window: 8.0         # s, a deadlock: the car came no nearer the goal by progress_distance in this long (a stall or a loop)
+    planner.recovery.progress_distance: 1.0       # m, the approach to the goal that counts as progress
+    planner.recovery.reverse_distance: 8.0        # m, how far the car backs out of a deadlock, at most: it stops as soon as a route leaves the way it faces
+    planner.recovery.reverse_speed: 1.0           # m/s, speed of backing out (at most the car's reverse limit)
+    planner.recovery.reverse_clearance: 0.3       # m, the footprint keeps this from obstacles along the way back
+    planner.recovery.route_clearance: 0.6         # m, the route's rear axle keeps half the car's width plus this from obstacles where it can
+    planner.recovery.route_resolution: 0.5        # m, cell size of the route search
+    planner.recovery.route_margin: 10.0           # m, the route search covers the box around car and goal grown by this
+    planner.recovery.route_look_spacing: 1.0      # m, backing out, a route is looked for after every this much travel
+    planner.recovery.route_speed: 2.0             # m/s, cruise speed along the route
+    planner.recovery.route_lateral_accel: 1.0     # m/s^2, the speed along the route keeps v^2 times its curvature below this
+    planner.recovery.route_deviation: 3.0         # m, a car this far from its route searches it again
+    planner.recovery.route_replan_period: 2.0     # s, the route is checked against the obstacles (and, with none, searched again) this often
+    planner.recovery.clear_distance: 10.0         # m, the route is followed until the car is this much nearer the goal than where it got stuck
 
 dubins_planner:
   ros__parameters:
@@ -103,6 +118,21 @@ dubins_planner:
     planner.goal_tolerance: 1.0    # m, within this distance the goal is reached and the plan holds
     planner.threads: 1             # unused by the baseline
     planner.torchscript: false     # unused by the baseline
+    planner.recovery.enabled: false               # off: the obstacle-unaware baseline stays so
+    planner.recovery.progress_window: 8.0         # s, a deadlock: the car came no nearer the goal by progress_distance in this long (a stall or a loop)
+    planner.recovery.progress_distance: 1.0       # m, the approach to the goal that counts as progress
+    planner.recovery.reverse_distance: 8.0        # m, how far the car backs out of a deadlock, at most: it stops as soon as a route leaves the way it faces
+    planner.recovery.reverse_speed: 1.0           # m/s, speed of backing out (at most the car's reverse limit)
+    planner.recovery.reverse_clearance: 0.3       # m, the footprint keeps this from obstacles along the way back
+    planner.recovery.route_clearance: 0.6         # m, the route's rear axle keeps half the car's width plus this from obstacles where it can
+    planner.recovery.route_resolution: 0.5        # m, cell size of the route search
+    planner.recovery.route_margin: 10.0           # m, the route search covers the box around car and goal grown by this
+    planner.recovery.route_look_spacing: 1.0      # m, backing out, a route is looked for after every this much travel
+    planner.recovery.route_speed: 2.0             # m/s, cruise speed along the route
+    planner.recovery.route_lateral_accel: 1.0     # m/s^2, the speed along the route keeps v^2 times its curvature below this
+    planner.recovery.route_deviation: 3.0         # m, a car this far from its route searches it again
+    planner.recovery.route_replan_period: 2.0     # s, the route is checked against the obstacles (and, with none, searched again) this often
+    planner.recovery.clear_distance: 10.0         # m, the route is followed until the car is this much nearer the goal than where it got stuck
 
 # The RDA planner baseline (Han et al. 2023).
 rda_planner:
@@ -179,7 +209,8 @@ mpc_controller:
     max_obstacles: 3                    # most obstacle slots in the OCP: the nearest ones in range enter
     facets_per_obstacle: 3              # halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, safe)
     circle_sides: 8                     # sides of the circumscribed polygon that stands for a circle
-    footprint_discs: 2                  # mdd1/mpc_dcbf: discs along the car axis covering the rectangle
+    footprint_discs: 2                  # mpc_dcbf: discs along the car axis, each covering its piece of the car
+    cover_tolerance: 0.1               # m, mdd1: how much wider than the car its capsule cover is (its centres move in from the bumpers as this grows)
     dual_bound: 10.0                    # upper bound of the dual variables (keeps unused rows bounded)
     dcbf_sharpness: 10.0                # mpc_dcbf: log-sum-exp sharpness of the smooth distance [1/m]
     max_steer_rate: 1.5                 # steering rate limit in the model [rad/s] (the car has one)

@@ -18,11 +18,18 @@ from nmpcb_controller.controller import (
 )
 from nmpcb_controller.formulations.block import Cover
 from nmpcb_controller.ocp import MpcParams
-from nmpcb_evaluation.closed_loop import DubinsPlanner, run_closed_loop
+from nmpcb_evaluation.closed_loop import run_closed_loop
+from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
+from nmpcb_planner.recovery import RecoveryParams
 from nmpcb_sim.generators import generate_line
 
 VEHICLE = VehicleParams()
 N = MpcParams().horizon
+
+
+def dubins_baseline():
+    """Make the obstacle-unaware Dubins reference, as the dubins_planner node plans it."""
+    return NeuralDubinsPlanner(PlannerParams(recovery=RecoveryParams(enabled=False)), VEHICLE, use_network=False)
 
 
 def _straight_reference(x0=0.0, speed=3.0, dt=0.1):
@@ -70,6 +77,25 @@ def test_disc_cover_contains_the_true_rectangle():
         centres = cover.centres(state)
         gaps = np.linalg.norm(corners[:, None, :] - centres[None], axis=2).min(axis=1)
         assert np.all(gaps <= cover.radius + 1e-9)
+
+
+def test_the_capsule_cover_contains_the_rectangle_and_stands_out_of_it_by_the_tolerance():
+    state = np.array([3.0, -2.0, 0.0, 0.7])
+    rectangle = VEHICLE.footprint(*state[[0, 1, 3]])
+    for tolerance in (0.05, 0.1, 0.3):
+        cover = Cover.capsule(VEHICLE, tolerance)
+        assert cover.radius == pytest.approx(VEHICLE.width / 2 + tolerance)
+        a, b = cover.centres(state)
+        # Every point of the rectangle (its boundary, densely) lies within the radius of segment ab.
+        edge = rectangle.vertices
+        points = np.vstack([edge[i] + np.linspace(0, 1, 50)[:, None] * (edge[(i + 1) % 4] - edge[i]) for i in range(4)])
+        along = np.clip((points - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        nearest = a + along[:, None] * (b - a)
+        assert np.max(np.linalg.norm(points - nearest, axis=1)) <= cover.radius + 1e-9
+        # Across the car it is only the tolerance wider than the car.
+        mid = (a + b) / 2
+        side = np.array([-np.sin(state[3]), np.cos(state[3])])
+        assert rectangle.signed_distance(mid + side * (cover.radius + 1e-6))[0] == pytest.approx(tolerance, abs=1e-5)
 
 
 @pytest.mark.parametrize('formulation', ['mdd1', 'mdd2', 'mpc_dcbf'])
@@ -142,7 +168,7 @@ def test_late_solves_on_a_loaded_computer_never_end_in_contact(first_late_step):
     had checked, computed for a state it had already left, and hit the rock.
     """
     controller = MpcController(MpcParams(solver='ipopt', deadline=5.0), VEHICLE)
-    record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, DubinsPlanner(VEHICLE), command_delay=0.09,
+    record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, dubins_baseline(), command_delay=0.09,
                              deadline_trips=range(first_late_step, first_late_step + 12))
     assert record.min_clearance > 0.0
     assert record.outcome == 'goal_reached'
@@ -171,7 +197,7 @@ def test_once_braking_the_car_keeps_braking_with_its_steering_until_a_solve_is_u
         outputs.append(step(*args, **kwargs))
         return outputs[-1]
     controller.step = recording
-    record = run_closed_loop(generate_line(15), VEHICLE, controller, DubinsPlanner(VEHICLE),
+    record = run_closed_loop(generate_line(15), VEHICLE, controller, dubins_baseline(),
                              deadline_trips=LOADED_BENCH_LATE_STEPS)
     assert record.min_clearance > controller.params.stop_margin
     assert 'no_clear_stop' not in record.fallbacks
@@ -203,7 +229,7 @@ def test_a_controller_that_dies_at_any_step_leaves_the_car_to_stop_clear():
     controller = MpcController(MpcParams(solver='ipopt'), VEHICLE)
     closest = np.inf
     for last in range(16, 52, 3):
-        record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, DubinsPlanner(VEHICLE),
+        record = run_closed_loop(ROCK_ON_THE_LINE, VEHICLE, controller, dubins_baseline(),
                                  command_delay=0.09, commands_stop_at=last)
         assert record.outcome in ('running', 'goal_reached'), (last, record.outcome)
         closest = min(closest, record.min_clearance)
@@ -340,7 +366,7 @@ def test_closed_loop_weaves_past_obstacles_to_the_goal_without_contact():
                         bounds=np.array([-10.0, -15.0, 45.0, 15.0]), time_limit=30.0)
     # Timing is the benchmark's business; here a generous deadline keeps a loaded machine out.
     controller = MpcController(MpcParams(solver='ipopt', deadline=0.5), VEHICLE)
-    record = run_closed_loop(scenario, VEHICLE, controller, DubinsPlanner(VEHICLE))
+    record = run_closed_loop(scenario, VEHICLE, controller, dubins_baseline())
     assert record.outcome == 'goal_reached'
     assert record.min_clearance > 0.0
     assert record.failures == 0, record.fallbacks

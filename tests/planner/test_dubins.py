@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
+from nmpcb_common.plan import time_parametrize
 from nmpcb_planner.dubins import (
     WORDS,
     candidate_paths,
     dubins_poses,
     shortest_path,
-    time_parametrize,
     turn_and_straight,
 )
 

@@ -144,7 +144,7 @@ def test_a_plan_in_contact_is_never_returned(planner):
 
 def test_closed_loop_adapter_counts_statuses():
     adapter = closed_loop_planner(VEHICLE)
-    reference = adapter(np.array([0.0, 0.0, 0.0, 0.0]), GOAL, [], 0.0)
+    reference = adapter.plan(np.array([0.0, 0.0, 0.0, 0.0]), GOAL, [], 0.0).plan
     assert len(reference.times) == len(reference.poses) == len(reference.speeds)
     assert adapter.statuses == {CONVERGED: 1}
 

@@ -5,11 +5,12 @@ from a node's section.
 """
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import fields, is_dataclass
 from pathlib import Path
 
 import yaml
 
+from nmpcb_common.params import field_default
 from nmpcb_common.paths import share_directory
 
 CONFIG_PACKAGE = 'nmpcb_bringup'
@@ -40,15 +41,26 @@ def node_section(config_file: Path, node: str) -> dict:
 
 
 def config_params(config_file: Path, cls, node: str = '/**', prefix: str = ''):
-    """Return `cls` (a parameter dataclass) from one node's section of a parameter file.
+    """Read `cls` (a parameter dataclass) from one node's section of a parameter file.
 
-    The keys are `prefix + field`, defaults for the rest; so that in-process runs use the
-    config's values.
+    The keys are `prefix + field` (a nested dataclass's `prefix + field + '.' + its field`),
+    defaults for the rest; so that in-process runs use the config's values.
     """
-    section = node_section(config_file, node)
+    return dataclass_from_section(node_section(config_file, node), cls, prefix)
+
+
+def dataclass_from_section(section: dict, cls, prefix: str = ''):
+    """Fill a parameter dataclass from the flat `ros__parameters` of a section."""
     values = {}
     for f in fields(cls):
-        if prefix + f.name in section:
+        default = field_default(f)
+        if is_dataclass(default):
+            values[f.name] = dataclass_from_section(section, type(default), f'{prefix}{f.name}.')
+        elif prefix + f.name in section:
             value = section[prefix + f.name]
-            values[f.name] = float(value) if isinstance(f.default, float) else value
+            if isinstance(default, float):
+                value = float(value)
+            elif isinstance(default, tuple):
+                value = tuple(value)
+            values[f.name] = value
     return cls(**values)

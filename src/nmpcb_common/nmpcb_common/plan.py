@@ -7,7 +7,7 @@ consecutive poses and stamps.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -48,6 +48,16 @@ class Plan:
         speeds = np.append(np.einsum('ij,ij->i', step, heading) / np.diff(times), 0.0)
         return cls(times, poses, speeds)
 
+    @classmethod
+    def along(cls, poses: np.ndarray, s: np.ndarray, speed: float, decel: float = 0.0, t0: float = 0.0,
+              reverse: bool = False, limits: Optional[np.ndarray] = None) -> 'Plan':
+        """Drive poses (M, 3) at arc lengths s (M,) at `speed`, from t0; see time_parametrize.
+
+        `reverse`: backwards along them (the car's heading stays the poses', the speeds are negative).
+        """
+        times, speeds = time_parametrize(s, speed, decel, t0=t0, limits=limits)
+        return cls(times, np.asarray(poses, dtype=float), -speeds if reverse else speeds)
+
     @property
     def end(self) -> np.ndarray:
         """The pose [x, y, theta] the plan ends at."""
@@ -67,3 +77,25 @@ class Plan:
                                np.interp(t, self.times, self.speeds), np.interp(t, self.times, heading)])
         ref[t >= self.times[-1], 2] = 0.0
         return ref
+
+
+def time_parametrize(s: np.ndarray, speed: float, decel: float = 0.0, t0: float = 0.0,
+                     limits: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Return times (M,) and speeds (M,) for poses at arc lengths s.
+
+    Cruise at `speed` (at most `limits` (M,) where given), and where `decel` > 0 slow down so as
+    to stop at the path's end (v = sqrt(2 decel (s_end - s))).
+    """
+    if not speed > 0:
+        raise ValueError(f'reference speed must be positive, got {speed}')
+    s = np.asarray(s, dtype=float)
+    speeds = np.full(len(s), float(speed))
+    if limits is not None:
+        speeds = np.minimum(speeds, limits)
+    if decel > 0 and len(s):
+        speeds = np.minimum(speeds, np.sqrt(2.0 * decel * np.maximum(s[-1] - s, 0.0)))
+    # Time over each interval from the mean speed; a floor keeps the final stop at a finite time.
+    ds = np.diff(s)
+    mean_speed = np.maximum(0.5 * (speeds[1:] + speeds[:-1]), 0.05 * speed)
+    times = t0 + np.concatenate([[0.0], np.cumsum(ds / mean_speed)])
+    return times, speeds

@@ -39,12 +39,15 @@ def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarra
 
 
 def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence[Obstacle],
-              bounds: Sequence[float], params: SearchParams, turn_radius: float = 0.0) -> Optional[np.ndarray]:
+              bounds: Sequence[float], params: SearchParams, turn_radius: float = 0.0,
+              forward: bool = False) -> Optional[np.ndarray]:
     """Run A* from the start pose [x, y, theta] to the goal position on the clearance-weighted grid.
 
     The grid covers bounds [x_min, y_min, x_max, y_max]; world points (K, 2) or None. The two
     circles of `turn_radius` tangent to the start heading are blocked too: the car cannot reach
-    their insides going forward, so the path leaves the start the way it can.
+    their insides going forward, so the path leaves the start the way it can. With `forward`,
+    so is the circle of that radius behind the car, tangent to both: the path then leaves the
+    way the car faces.
     """
     x0, y0, x1, y1 = bounds
     res = params.resolution
@@ -58,8 +61,11 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
     if turn_radius > 0:
         sx, sy, sth = start
         px, py = np.meshgrid(xs, ys)
-        for side in (-1.0, 1.0):
-            cx, cy = sx - side * turn_radius * math.sin(sth), sy + side * turn_radius * math.cos(sth)
+        centres = [(sx - side * turn_radius * math.sin(sth), sy + side * turn_radius * math.cos(sth))
+                   for side in (-1.0, 1.0)]
+        if forward:
+            centres.append((sx - turn_radius * math.cos(sth), sy - turn_radius * math.sin(sth)))
+        for cx, cy in centres:
             blocked |= np.hypot(px - cx, py - cy) < params.start_circle_fraction * turn_radius
     rows, cols = len(ys), len(xs)
 

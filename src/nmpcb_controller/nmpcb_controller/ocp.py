@@ -32,7 +32,6 @@ import numpy as np
 from nmpcb_common.params import param
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller import formulations
-from nmpcb_controller.formulations.block import Cover
 
 # Solution.status of an unconverged solve used because its iterate is feasible.
 FEASIBLE_STATUS = 'feasible_unconverged'
@@ -74,7 +73,9 @@ class MpcParams:
                                      'halfspaces per slot: the facets facing the horizon (fewer = larger obstacle, '
                                      'safe)')
     circle_sides: int = param(8, '', 'sides of the circumscribed polygon that stands for a circle')
-    footprint_discs: int = param(2, '', 'mdd1/mpc_dcbf: discs along the car axis covering the rectangle')
+    footprint_discs: int = param(2, '', 'mpc_dcbf: discs along the car axis, each covering its piece of the car')
+    cover_tolerance: float = param(0.1, 'm', 'mdd1: how much wider than the car its capsule cover is (its two '
+                                   'centres move in from the bumpers as this grows)')
     dual_bound: float = param(10.0, '', 'upper bound of the dual variables (keeps unused rows bounded)')
     dcbf_sharpness: float = param(10.0, '1/m', 'mpc_dcbf: log-sum-exp sharpness of the smooth distance')
     max_steer_rate: float = param(1.5, 'rad/s', 'steering rate limit in the model (the car has one)')
@@ -112,10 +113,10 @@ class MpcParams:
                      'tolerance', 'acceptable_tolerance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
-        if min(self.clearance_margin, self.inclusion_radius, self.stop_margin, self.feasible_tolerance,
-               self.driver_timeout) < 0:
-            raise ValueError('clearance_margin, inclusion_radius, stop_margin, feasible_tolerance and driver_timeout '
-                             'must not be negative')
+        if min(self.clearance_margin, self.cover_tolerance, self.inclusion_radius, self.stop_margin,
+               self.feasible_tolerance, self.driver_timeout) < 0:
+            raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, feasible_tolerance and '
+                             'driver_timeout must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
@@ -193,8 +194,8 @@ class MpcProblem:
     def __init__(self, params: MpcParams, vehicle: VehicleParams, slots: int):
         self.params = params
         self.vehicle = vehicle
-        self.cover = Cover.of(vehicle, params.footprint_discs)
-        self.block = formulations.load(params.formulation)(params, vehicle, self.cover)
+        self.block = formulations.load(params.formulation)(params, vehicle)
+        self.cover = self.block.cover
         self.K, self.S, self.D = slots, params.facets_per_obstacle, self.block.columns
         self._build()
 
@@ -256,9 +257,9 @@ class MpcProblem:
                 path.append(('init', Xk - ca.vertcat(x0, u_prev), NX, 0.0, 0.0))
             path.append(('steer_rate', Uk[1] - Xk[5], 1, -rate, rate))
             if 1 <= k <= Nc and K > 0:
-                omega = var('omega', k, K, 0.0, np.inf)
+                omega = var('omega', k, (K, D), 0.0, np.inf)
                 extra, blocks = self.block.stage(k, K, S, Xk, Xprev, A, b, h, omega, var)
-                nu_k += K + extra
+                nu_k += K * D + extra
                 path.extend(blocks)
                 cost += p.weight_slack * ca.sumsqr(omega - 1)
             nu_stage.append(nu_k)

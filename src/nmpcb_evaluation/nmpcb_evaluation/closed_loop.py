@@ -1,7 +1,7 @@
 """Closed loop without ROS: the simulator core and the controller core in lock-step, in process.
 
-Each control step: the planner (any callable `planner(state, goal, obstacles, t) -> Plan`)
-gives a time-parametrised reference (every `replan_every` steps), the controller gets the sim's
+Each control step: the planner (`planner.plan(state, goal, obstacles, t)`, see Planner) gives a
+time-parametrised reference (every `replan_every` steps), the controller gets the sim's
 true state and the scenario's true obstacles (as in the paper's simulation) or, with a
 `SimulatedPerception`, the polygons the perception core makes of a simulated scan, and its
 (speed, yaw rate) goes through `Simulator.command`, exactly what cmd_vel would carry.
@@ -16,42 +16,31 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Collection, Dict, List, Optional, Tuple
+from typing import Collection, Dict, List, Optional, Protocol, Tuple
 
 import numpy as np
 
-from nmpcb_common.plan import Plan
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import CommandRejected, VehicleParams
 from nmpcb_controller.controller import MpcController
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanToPolygons
-from nmpcb_planner.dubins import shortest_path, time_parametrize
+from nmpcb_planner.recovery import UNREACHABLE
 from nmpcb_sim.lidar import Lidar, LidarParams
 from nmpcb_sim.world import Outcome, SimParams, Simulator
 
-Planner = Callable[[np.ndarray, np.ndarray, list, float], Plan]
+# A car slower than this [m/s] stands still.
+STANDSTILL = 0.01
 
 
-@dataclass
-class DubinsPlanner:
-    """The obstacle-unaware baseline: the shortest Dubins path from the current pose to the goal.
+class Planner(Protocol):
+    """What the closed loop plans with.
 
-    It runs at a cruise speed, slowing to a stop at the goal.
+    `plan(state, goal, obstacles, t)` returns a result with its `plan` (a Plan) and its `source`
+    ('unreachable': the planner gave the goal up; the run ends once the car stands).
     """
 
-    vehicle: VehicleParams
-    speed: float = 3.0            # cruise speed [m/s]
-    radius_factor: float = 1.2    # turning radius as a multiple of the car's minimum
-    step: float = 0.25            # arc-length sampling [m]
-    decel: float = 1.0            # deceleration towards the goal [m/s^2]
-
-    def __call__(self, state, goal, obstacles, t) -> Plan:
-        path = shortest_path([state[0], state[1], state[3]], goal,
-                             self.radius_factor * self.vehicle.min_turning_radius)
-        poses, s = path.sample(self.step)
-        times, speeds = time_parametrize(s, self.speed, self.decel, t0=t)
-        return Plan(times, poses, speeds)
+    def plan(self, state: np.ndarray, goal: np.ndarray, obstacles: list, t: float): ...
 
 
 class SimulatedPerception:
@@ -120,6 +109,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     record = RunRecord(scenario=scenario.name, outcome=sim.outcome.value, time=0.0)
     trajectory = [sim.state.copy()]
     plan = None
+    given_up = False
     step = 0
     fallbacks_before = Counter(controller.fallbacks)
     unconverged_before = controller.accepted_unconverged
@@ -134,8 +124,10 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         obstacles, ids = perception(sim) if perception else (scenario.obstacles, None)
         if plan is None or step % replan_every == 0:
             start = time.perf_counter()
-            plan = planner(sim.state.copy(), scenario.goal, obstacles, now)
+            planned = planner.plan(sim.state.copy(), scenario.goal, obstacles, now)
             record.planner_ms.append((time.perf_counter() - start) * 1e3)
+            given_up = planned.source == UNREACHABLE
+            plan = planned.plan
         applies = now + command_delay
         ref = plan.sample(applies, steps, dt)
         start = time.perf_counter()
@@ -157,6 +149,8 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         sim.step(dt - command_delay)
         trajectory.append(sim.state.copy())
         step += 1
+        if given_up and abs(sim.state[2]) < STANDSTILL:
+            sim.give_up()     # the planner found no way to the goal, and the car stands where it gave up
     record.outcome = sim.outcome.value
     record.time = sim.time
     record.min_clearance = float(sim.min_clearance)

@@ -177,23 +177,3 @@ def turn_and_straight(start, point, radius: float) -> DubinsPath:
 def dubins_poses(start, goal, radius: float, step: float) -> Tuple[np.ndarray, np.ndarray]:
     """Poses (M, 3) and arc lengths (M,) of the shortest Dubins path, every `step` metres."""
     return shortest_path(start, goal, radius).sample(step)
-
-
-def time_parametrize(s: np.ndarray, speed: float, decel: float = 0.0,
-                     t0: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
-    """Return times (M,) and speeds (M,) for poses at arc lengths s.
-
-    Cruise at `speed`, and where `decel` > 0 slow down so as to stop at the path's end
-    (v = sqrt(2 decel (s_end - s))).
-    """
-    if not speed > 0:
-        raise ValueError(f'reference speed must be positive, got {speed}')
-    s = np.asarray(s, dtype=float)
-    speeds = np.full(len(s), float(speed))
-    if decel > 0 and len(s):
-        speeds = np.minimum(speeds, np.sqrt(2.0 * decel * np.maximum(s[-1] - s, 0.0)))
-    # Time over each interval from the mean speed; a floor keeps the final stop at a finite time.
-    ds = np.diff(s)
-    mean_speed = np.maximum(0.5 * (speeds[1:] + speeds[:-1]), 0.05 * speed)
-    times = t0 + np.concatenate([[0.0], np.cumsum(ds / mean_speed)])
-    return times, speeds

@@ -4,7 +4,7 @@ The obstacle-unaware Dubins baseline and Neural Dubins are behind one interface 
 closed-loop runner and the node:
 
     planner = NeuralDubinsPlanner(PlannerParams(), VehicleParams())
-    result = planner.plan(state, goal, obstacles, t)   # result.plan; planner(...) gives the plan alone
+    result = planner.plan(state, goal, obstacles, t)   # result.plan: the Plan; result.source: what made it
 
 state [x, y, v, theta] of the rear-axle centre, goal [x, y, theta], obstacles ConvexPolygon /
 Circle, t seconds. The reference is the Dubins curve from the current pose to the target,
@@ -17,7 +17,9 @@ loop), else fall back to the last good target, else to the goal; count the fallb
 starts when the goal changes: its start pose and goal fix the scene frame and the encoder's
 Dubins reference. Near the goal the plan goes to the goal itself and slows to a stop there;
 within `goal_tolerance` the plan holds where the car is. A goal the car's footprint cannot
-stand at without touching an obstacle is refused.
+stand at without touching an obstacle is refused. A car that stops coming nearer the goal (a
+stall, a loop) backs out and follows a route around what blocked it; with no route at all the
+goal is unreachable and the car holds (nmpcb_planner.recovery).
 """
 from __future__ import annotations
 
@@ -32,10 +34,11 @@ from nmpcb_common.geometry import ConvexPolygon, Obstacle, clearance
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.vehicle import VehicleParams
-from nmpcb_planner.dubins import shortest_path, time_parametrize
+from nmpcb_planner.dubins import shortest_path, turn_and_straight
 from nmpcb_planner.encoding import decode_target, reference_features
 from nmpcb_planner.grid import SceneFrame, rasterize
 from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
+from nmpcb_planner.recovery import Recovery, RecoveryParams
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,7 @@ class PlannerParams:
                                  'lookahead and two turning radii')
     goal_tolerance: float = param(1.0, 'm', 'within this distance the goal is reached and the plan holds')
     threads: int = param(1, '', 'torch CPU threads')
+    recovery: RecoveryParams = RecoveryParams()
     torchscript: bool = param(False, '',
                               "run the network's encoders (reference path, grid) compiled to TorchScript "
                               '(export_torchscript); the per-step decoder tick runs in numpy either way')
@@ -70,7 +74,7 @@ class PlannerParams:
 class PlannerResult:
     plan: Plan
     target: np.ndarray    # [x, y, theta] the plan ends at
-    source: str           # network | last_target | goal | hold | refused
+    source: str           # network | last_target | goal | hold | refused | reverse | route | unreachable
     fallback: str = ''    # why the network's target was not used ('' when it was)
 
 
@@ -106,6 +110,7 @@ class NeuralDubinsPlanner:
             if params.torchscript:
                 self.checkpoint.model = export_torchscript(self.checkpoint.model)
         self._geometry_cache = (None, np.zeros((0, 2)), np.zeros(0))
+        self.recovery = Recovery(params.recovery, vehicle, self.radius, params.goal_decel, params.path_step)
         self.reset()
         self._reached = False
 
@@ -113,6 +118,7 @@ class NeuralDubinsPlanner:
 
     def reset(self) -> None:
         self._goal = None
+        self.recovery.reset()
         self._checked = (b'', b'', '')      # (goal, obstacle key, goal_problem) of the last check
 
     def goal_problem(self, goal, obstacles: Sequence[Obstacle]) -> str:
@@ -126,6 +132,7 @@ class NeuralDubinsPlanner:
 
     def _start_episode(self, pose: np.ndarray, goal: np.ndarray) -> None:
         self._goal = goal.copy()
+        self.recovery.reset()
         self._reached = False
         self._last_target: Optional[np.ndarray] = None
         if self.checkpoint is None:
@@ -155,9 +162,6 @@ class NeuralDubinsPlanner:
 
     # --- the step ---------------------------------------------------------------------------
 
-    def __call__(self, state, goal, obstacles, t) -> Plan:
-        return self.plan(state, goal, obstacles, t).plan
-
     def plan(self, state, goal, obstacles: Sequence[Obstacle], t: float) -> PlannerResult:
         state = np.asarray(state, dtype=float).reshape(4)
         pose = np.array([state[0], state[1], state[3]])
@@ -174,6 +178,9 @@ class NeuralDubinsPlanner:
         if self._reached or to_goal <= self.params.goal_tolerance:
             self._reached = True
             return self._hold(pose, t)
+        recovering = self.recovery.step(pose, goal, obstacles, t)
+        if recovering is not None:
+            return PlannerResult(recovering.plan, recovering.plan.end, recovering.source)
         if self.checkpoint is None or to_goal <= self._goal_distance():
             return self._to(pose, goal, t, 'goal', stop=True)
         target, path, fallback = self._predict(pose, obstacles, key)
@@ -257,8 +264,9 @@ class NeuralDubinsPlanner:
         """Return a Dubins path that does not loop, with the target it ends at.
 
         That is the path to the target — or, when that loops (longer than max_detour times the
-        straight distance), to the target's position at the heading of the straight line to it;
-        (None, None) when both loop.
+        straight distance), to the target's position at the heading of the straight line to it,
+        or along one turn and a straight to its position at whatever heading that arrives;
+        (None, None) when all loop.
         """
         distance = float(np.hypot(*(target[:2] - pose[:2])))
         limit = self.params.max_detour * max(distance, self.radius)
@@ -267,6 +275,10 @@ class NeuralDubinsPlanner:
             path = shortest_path(pose, candidate, self.radius)
             if path.length <= limit:
                 return path, candidate
+        path = turn_and_straight(pose, target[:2], self.radius)
+        if path is not None and path.length <= limit:
+            end = path.poses_at(np.array([path.length]))[0]
+            return path, np.array([target[0], target[1], end[2]])
         return None, None
 
     def _usable(self, pose, target, obstacles):
@@ -295,9 +307,8 @@ class NeuralDubinsPlanner:
 
     def _along(self, path, target, t, source, stop=False, fallback='') -> PlannerResult:
         poses, s = path.sample(self.params.path_step)
-        times, speeds = time_parametrize(s, self.params.reference_speed,
-                                         self.params.goal_decel if stop else 0.0, t0=t)
-        return PlannerResult(Plan(times, poses, speeds), np.asarray(target, dtype=float), source, fallback)
+        plan = Plan.along(poses, s, self.params.reference_speed, self.params.goal_decel if stop else 0.0, t0=t)
+        return PlannerResult(plan, np.asarray(target, dtype=float), source, fallback)
 
     def _hold(self, pose, t) -> PlannerResult:
         return PlannerResult(Plan.hold(pose, t), pose.copy(), 'hold')

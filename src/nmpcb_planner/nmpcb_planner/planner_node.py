@@ -15,10 +15,12 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from std_msgs.msg import String
 
 from nmpcb_common.inputs import PlanningInputs
 from nmpcb_common.msgconv import plan_to_path, seconds_to_stamp, yaw_to_quaternion
 from nmpcb_common.node import (
+    LATCHED_QOS,
     LATEST_QOS,
     RELIABLE_QOS,
     Diagnostics,
@@ -28,6 +30,7 @@ from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, PlannerResult
+from nmpcb_planner.recovery import REVERSE, ROUTE, UNREACHABLE
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,10 @@ class PlannerNodeParams:
 PARAMETERS = (('', PlannerNodeParams), ('planner.', PlannerParams), ('vehicle.', VehicleParams))
 
 
+# What `goal_status` says for a plan's source (any other: 'active').
+GOAL_STATUS = {'hold': 'reached', 'refused': 'refused', UNREACHABLE: 'unreachable'}
+
+
 class PlannerNode(Node):
     def __init__(self, name: str, use_network: bool):
         super().__init__(name)
@@ -64,6 +71,8 @@ class PlannerNode(Node):
         self.inputs.subscribe(goal=True)
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.target_pub = self.create_publisher(PoseStamped, 'plan/target', RELIABLE_QOS)
+        self.goal_status_pub = self.create_publisher(String, 'goal_status', LATCHED_QOS)
+        self._goal_status = ''
         self.create_timer(1.0 / self.p.rate, self._step)
 
     # --- the step ---------------------------------------------------------------------------
@@ -98,9 +107,25 @@ class PlannerNode(Node):
         if result.source == 'hold' and not np.array_equal(self._reached_goal, goal):
             self.get_logger().info('goal reached: holding')
             self._reached_goal = goal.copy()
-        if result.source != 'refused':
+        recovery = self.core.recovery
+        self.diagnostics.set('recovery', recovery.mode)
+        self.diagnostics.set('deadlocks', recovery.deadlocks)
+        if result.source == UNREACHABLE:
+            self.diagnostics.status(DiagnosticStatus.ERROR, 'goal_unreachable: no route to the goal; holding')
+        elif result.source in (REVERSE, ROUTE):
+            self.diagnostics.status(DiagnosticStatus.WARN, f'recovering from a deadlock: {result.source}')
+        elif result.source != 'refused':
             self.diagnostics.status(DiagnosticStatus.OK, result.source)
         self._publish(result, now)
+        self._report_goal(GOAL_STATUS.get(result.source, 'active'))
+
+    def _report_goal(self, status: str) -> None:
+        """Publish the goal's status when it changes (latched: a late subscriber gets it too)."""
+        if status != self._goal_status:
+            if status == 'unreachable':
+                self.get_logger().error('goal unreachable: no route around the obstacles; holding still')
+            self._goal_status = status
+            self.goal_status_pub.publish(String(data=status))
 
     def _pose(self, x: float, y: float, theta: float, stamp) -> PoseStamped:
         msg = PoseStamped()

@@ -39,7 +39,7 @@ from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.search import SearchParams, grid_path, smooth_path
 from nmpcb_common.vehicle import VehicleParams
-from nmpcb_planner.dubins import shortest_path, time_parametrize, turn_and_straight
+from nmpcb_planner.dubins import shortest_path, turn_and_straight
 
 NS, NU = 4, 2              # state [x, y, v, theta] of the rear-axle centre; input [a, delta]
 ROBOT_FACETS = 4           # the car's rectangle in its own frame: G z <= g
@@ -137,6 +137,11 @@ class RdaResult:
     fallback: bool             # True: this is the last good plan standing in for a failed solve
     reason: str = ''           # why the solve failed ('' when it did not)
     reference: str = ''        # the path the plan tracked: global | dubins (no global path found)
+
+    @property
+    def source(self) -> str:
+        """Return what made the plan: RDA, or its last good plan standing in for a failed solve."""
+        return 'last_good' if self.fallback else 'rda'
 
 
 def _rotation_t(theta):
@@ -434,8 +439,7 @@ class RdaPlanner:
             heading = np.append(heading, heading[-1] if len(heading) else pose[2])
             poses = np.column_stack([rest, heading])
             s = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
-        times, speeds = time_parametrize(s, p.cruise_speed, p.goal_decel, t0=t0)
-        return Plan(times, poses, speeds)
+        return Plan.along(poses, s, p.cruise_speed, p.goal_decel, t0=t0)
 
     def _reference(self, state, goal, now) -> np.ndarray:
         """(N+1, 4) [x, y, v, theta] at now + k dt along the reference path from the car to the goal.
@@ -668,10 +672,7 @@ class RdaPlanner:
 
 
 class ClosedLoopRda:
-    """The planner interface of nmpcb_evaluation.closed_loop: `(state, goal, obstacles, t)` -> a Plan.
-
-    Counts the solve statuses for the benchmarks.
-    """
+    """The planner interface of nmpcb_evaluation.closed_loop, counting the solve statuses for the benchmarks."""
 
     def __init__(self, vehicle: VehicleParams, params: RdaParams = RdaParams()):
         self.planner = RdaPlanner(params, vehicle)
@@ -683,11 +684,11 @@ class ClosedLoopRda:
         self.statuses = {}
         self.solve_ms = []
 
-    def __call__(self, state, goal, obstacles, t) -> Plan:
+    def plan(self, state, goal, obstacles, t) -> 'RdaResult':
         result = self.planner.plan(state, goal, obstacles, t)
         self.statuses[result.status] = self.statuses.get(result.status, 0) + 1
         self.solve_ms.append(result.solve_time * 1e3)
-        return result.plan
+        return result
 
 
 def closed_loop_planner(vehicle: VehicleParams, params: RdaParams = RdaParams()) -> ClosedLoopRda:

@@ -185,11 +185,19 @@ def _first_solvable(name: str, seed: int, params: GeneratorParams, attempt_fn) -
     raise RuntimeError(f'{name}: no solvable scenario for seed {seed} in {SOLVE_ATTEMPTS} attempts')
 
 
+# Room between the obstacles and the world's edge across the line, as the line family leaves it
+# (its obstacles reach 2.25 m off the line, its edge 15 m) [m, at scale 1].
+LINE_ROOM = 12.75
+
+
 def _line_world(params: GeneratorParams, name: str, start, goal, obstacles) -> Scenario:
+    """Make a 40 m line world; its edges leave the line family's room beside the obstacles."""
     s = params.scale
     length = 40.0 * s
+    reach = max((abs(o.centroid[1]) + o.bounding_radius for o in obstacles), default=0.0)
+    half = max(15.0 * s, reach + LINE_ROOM * s)
     return Scenario(name=name, start=np.asarray(start, dtype=float), goal=np.asarray(goal, dtype=float),
-                    obstacles=obstacles, bounds=np.array([-10 * s, -15 * s, length + 10 * s, 15 * s]),
+                    obstacles=obstacles, bounds=np.array([-10 * s, -half, length + 10 * s, half]),
                     goal_tolerance=1.0 * s, time_limit=60.0)
 
 

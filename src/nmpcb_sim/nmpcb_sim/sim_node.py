@@ -99,6 +99,7 @@ class AckermannSim(Node):
         self.goal_pub = self.create_publisher(PoseStamped, 'goal_pose', LATCHED_QOS) if self.p.publish_goal else None
         self.create_timer(1.0 / self.p.ground_truth_rate, self._on_ground_truth)
         self.create_subscription(String, 'sim/load_scenario', self._on_load_scenario, LATEST_QOS)
+        self.create_subscription(String, 'goal_status', self._on_goal_status, LATCHED_QOS)
         if TFMessage is not None:
             self._setup_tf(lidar_params)
         self._load(scenario)
@@ -126,6 +127,12 @@ class AckermannSim(Node):
         except ScenarioError as err:
             self.diag.count('rejected_scenarios')
             self.get_logger().error(f'scenario not loaded, keeping the current one: {err}')
+
+    def _on_goal_status(self, msg: String) -> None:
+        """End the run when the planner gives the goal up (goal_unreachable): the car is held still."""
+        if msg.data == 'unreachable':
+            self.sim.give_up()
+            self._publish_status()
 
     def _stamp(self):
         return seconds_to_stamp(self.epoch + self.sim.time)

@@ -25,6 +25,7 @@ class Outcome(str, Enum):
     COLLISION = 'collision'
     TIMEOUT = 'timeout'
     OUT_OF_BOUNDS = 'out_of_bounds'
+    GOAL_UNREACHABLE = 'goal_unreachable'     # the stack gave the goal up: it found no way there
 
 
 @dataclass(frozen=True)
@@ -143,6 +144,11 @@ class Simulator:
                 self.outcome = Outcome.GOAL_REACHED
             elif self.run_time >= self.scenario.time_limit:
                 self.outcome = Outcome.TIMEOUT
+
+    def give_up(self) -> None:
+        """End the run as the stack asks: it found no way to the goal (the car is held still)."""
+        if self.outcome is Outcome.RUNNING:
+            self.outcome = Outcome.GOAL_UNREACHABLE
 
     @property
     def run_time(self) -> float:

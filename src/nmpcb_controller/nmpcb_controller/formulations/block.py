@@ -3,10 +3,11 @@
 The disc cover of the car is the one the point-robot blocks share.
 
 The OCP builder (nmpcb_controller.ocp) owns the states, inputs, dynamics, costs and the relaxation
-omega (one per slot and step, with the cost p_omega (omega - 1)^2 of eq. 26c); a block adds, for
-each step k = 1..N_CBF and each of the K obstacle slots (S halfspaces A y <= b each), its own
-decision variables and constraints, and says how it measures the distances h at the current
-state that the DCBF decays from.
+omega (one per slot, step and distance column, with the cost p_omega (omega - 1)^2 of eq. 26c: a
+column's own, so that one distance inside its margin and another outside do not ask opposite
+things of one omega); a block adds, for each step k = 1..N_CBF and each of the K obstacle slots
+(S halfspaces A y <= b each), its own decision variables and constraints, and says how it
+measures the distances h at the current state that the DCBF decays from.
 """
 from __future__ import annotations
 
@@ -37,9 +38,23 @@ class Cover:
 
     @classmethod
     def of(cls, vehicle: VehicleParams, discs: int) -> 'Cover':
+        """Make `discs` discs, one per equal piece of the car's length, each covering its piece."""
         piece = vehicle.length / discs
         offsets = -vehicle.rear_overhang + piece * (np.arange(discs) + 0.5)
         return cls(offsets, float(np.hypot(piece / 2, vehicle.width / 2)))
+
+    @classmethod
+    def capsule(cls, vehicle: VehicleParams, tolerance: float) -> 'Cover':
+        """Make two discs near the bumpers whose capsule covers the car, `tolerance` wider than it.
+
+        The segment between the centres, grown by the radius, covers the rectangle: every point of
+        the car lies within half its width plus `tolerance` of the segment. Only a block that keeps
+        the whole segment off an obstacle (one separating hyperplane for both centres, as MDD-I's
+        shared dual does) may use it so; each disc alone does not cover the car.
+        """
+        radius = vehicle.width / 2 + tolerance
+        inset = min(float(np.sqrt(radius ** 2 - (vehicle.width / 2) ** 2)), vehicle.length / 2)
+        return cls(np.array([-vehicle.rear_overhang + inset, vehicle.length - vehicle.rear_overhang - inset]), radius)
 
     def centres(self, states: np.ndarray) -> np.ndarray:
         """Disc centres (..., D, 2) for states (..., >=4) of [x, y, v, theta]."""
@@ -71,8 +86,10 @@ class ObstacleBlock:
     columns: int
     margins: np.ndarray
 
-    def __init__(self, params, vehicle: VehicleParams, cover: Cover):
-        self.params, self.vehicle, self.cover = params, vehicle, cover
+    cover: Cover      # the points along the car the distances h are measured from
+
+    def __init__(self, params, vehicle: VehicleParams):
+        self.params, self.vehicle = params, vehicle
 
     def stage(self, k: int, slots: int, facets: int, Xk, Xprev, A, b, h, omega,
               var: NewVariable) -> Tuple[int, List[Constraint]]:
@@ -80,7 +97,8 @@ class ObstacleBlock:
 
         The variables come as the number of new entries, made with `var`; the constraints are
         for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S), h (K columns) are the
-        OCP's parameters, omega (K) the relaxation of each slot, Xk and Xprev the stage states.
+        OCP's parameters, omega (K columns) the relaxation of each slot's distances, Xk and Xprev the stage
+        states.
         """
         raise NotImplementedError
 

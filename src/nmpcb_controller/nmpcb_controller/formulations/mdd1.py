@@ -1,26 +1,31 @@
-"""MDD-I (the paper's eqs. 13, 22-24): discs along the car's axis against convex polygons.
+"""MDD-I (the paper's eqs. 13, 22-24): the car as a capsule against convex polygons.
 
-Points along the car's axis, each with a disc that covers its share of the true rectangle,
-against convex polygons through the dual of the point-to-polygon distance:
+Two points c_j on the car's axis near its bumpers stand for the car, against convex polygons
+through the dual of the point-to-polygon distance:
 
-    (A c_j(x_k) - b)^T lam - m_j >= omega gamma^k (h_ij(x_t) - m_j),  ||A^T lam|| <= 1,  lam >= 0,
+    (A c_j(x_k) - b)^T lam - m >= omega_j gamma^k (h_ij(x_t) - m),  ||A^T lam|| <= 1,  lam >= 0,
 
-the rolled-out eq. (24) with the plain distance on both sides, m_j = disc radius + clearance
-margin. One dual vector per obstacle and step, shared by the discs.
+the rolled-out eq. (24) with the plain distance on both sides, m = the capsule's radius (half
+the car's width plus `cover_tolerance`) + the clearance margin. One dual vector per obstacle and
+step serves both points: its hyperplane keeps the segment between them m off the obstacle, and
+that segment's capsule covers the true rectangle.
 """
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
-from nmpcb_controller.formulations.block import ObstacleBlock, facing_facets, point_on_axis
+from nmpcb_controller.formulations.block import Cover, ObstacleBlock, facing_facets, point_on_axis
 
 
 class Block(ObstacleBlock):
-    def __init__(self, params, vehicle, cover):
-        super().__init__(params, vehicle, cover)
-        self.columns = params.footprint_discs
-        self.margins = np.full(self.columns, cover.radius + params.clearance_margin)
+    def __init__(self, params, vehicle):
+        super().__init__(params, vehicle)
+        # The one dual per obstacle keeps both centres, so the whole segment between them, on
+        # the far side of a separating hyperplane: a capsule, tight across the car.
+        self.cover = Cover.capsule(vehicle, params.cover_tolerance)
+        self.columns = len(self.cover.offsets)
+        self.margins = np.full(self.columns, self.cover.radius + params.clearance_margin)
 
     def stage(self, k, slots, facets, Xk, Xprev, A, b, h, omega, var):
         K, S, D = slots, facets, self.columns
@@ -34,7 +39,7 @@ class Block(ObstacleBlock):
             for j in range(D):
                 c = point_on_axis(Xk, self.cover.offsets[j])
                 m = self.margins[j]
-                cbf.append(ca.dot(ca.mtimes(Ai, c) - bi, li) - m - omega[i] * decay * (h[i * D + j] - m))
+                cbf.append(ca.dot(ca.mtimes(Ai, c) - bi, li) - m - omega[i * D + j] * decay * (h[i * D + j] - m))
             norm.append(ca.sumsqr(ca.mtimes(Ai.T, li)))
         return K * S, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf),
                        ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]

@@ -14,15 +14,17 @@ import casadi as ca
 import numpy as np
 
 from nmpcb_common.geometry import polygon_distance
-from nmpcb_controller.formulations.block import ObstacleBlock, facing_facets, point_on_axis
+from nmpcb_controller.formulations.block import Cover, ObstacleBlock, facing_facets, point_on_axis
 
 # The rectangle in the car's frame, centred: G z <= g on its +x, +y, -x, -y faces.
 G = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 
 
 class Block(ObstacleBlock):
-    def __init__(self, params, vehicle, cover):
-        super().__init__(params, vehicle, cover)
+    def __init__(self, params, vehicle):
+        super().__init__(params, vehicle)
+        # Only for ranking the obstacles by nearness; the constraint is the rectangle's own.
+        self.cover = Cover.capsule(vehicle, params.cover_tolerance)
         self.columns = 1
         self.margins = np.array([params.clearance_margin])
         self._g = np.array([vehicle.length / 2, vehicle.width / 2, vehicle.length / 2, vehicle.width / 2])

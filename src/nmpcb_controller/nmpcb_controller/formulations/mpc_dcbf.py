@@ -12,14 +12,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from nmpcb_controller.formulations.block import ObstacleBlock, point_on_axis
+from nmpcb_controller.formulations.block import Cover, ObstacleBlock, point_on_axis
 
 
 class Block(ObstacleBlock):
-    def __init__(self, params, vehicle, cover):
-        super().__init__(params, vehicle, cover)
-        self.columns = params.footprint_discs
-        self.margins = np.full(self.columns, cover.radius + params.clearance_margin)
+    def __init__(self, params, vehicle):
+        super().__init__(params, vehicle)
+        # Each disc's distance is its own (no shared hyperplane): the discs must cover the car.
+        self.cover = Cover.of(vehicle, params.footprint_discs)
+        self.columns = len(self.cover.offsets)
+        self.margins = np.full(self.columns, self.cover.radius + params.clearance_margin)
 
     def _smooth_distance(self, Ai, bi, c):
         kappa = self.params.dcbf_sharpness
@@ -34,5 +36,5 @@ class Block(ObstacleBlock):
                 m = self.margins[j]
                 hk = self._smooth_distance(Ai, bi, point_on_axis(Xk, self.cover.offsets[j]))
                 hp = self._smooth_distance(Ai, bi, point_on_axis(Xprev, self.cover.offsets[j]))
-                cbf.append(hk - m - omega[i] * self.params.gamma * (hp - m))
+                cbf.append(hk - m - omega[i * D + j] * self.params.gamma * (hp - m))
         return 0, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf)]

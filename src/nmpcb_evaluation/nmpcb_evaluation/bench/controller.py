@@ -27,8 +27,9 @@ from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
 from nmpcb_evaluation.bench.jobs import run_jobs
+from nmpcb_evaluation.bench.tables import Setup, make_planner
 from nmpcb_evaluation.bench.timing import millisecond_stats
-from nmpcb_evaluation.closed_loop import DubinsPlanner, run_closed_loop
+from nmpcb_evaluation.closed_loop import run_closed_loop
 from nmpcb_sim.generators import generate_line, generate_square
 
 FULL_CONFIGS = [('mdd1', 'ipopt_default'), ('mdd1', 'ipopt'), ('mdd1', 'ipopt_jit'), ('mdd1', 'fatrop'),
@@ -56,7 +57,7 @@ def _closed_loop_job(job: Tuple[str, str, str, int]) -> dict:
     formulation, solver, kind, seed = job
     vehicle = VehicleParams()
     controller = _controller(formulation, solver)
-    record = run_closed_loop(GENERATORS[kind](seed), vehicle, controller, DubinsPlanner(vehicle))
+    record = run_closed_loop(GENERATORS[kind](seed), vehicle, controller, make_planner('dubins', Setup.of('sim_paper')))
     return {'controller': formulation, 'solver': solver, 'scenario': kind, 'seed': seed,
             'outcome': record.outcome, 'success': record.success,
             'step_ms': record.controller_ms, 'planner_ms': record.planner_ms,
@@ -83,7 +84,7 @@ def _crowd_job(job: Tuple[str, str, int]) -> dict:
     formulation, solver, count = job
     vehicle = VehicleParams()
     controller = _controller(formulation, solver, max_obstacles=count)
-    record = run_closed_loop(_crowd(count), vehicle, controller, DubinsPlanner(vehicle))
+    record = run_closed_loop(_crowd(count), vehicle, controller, make_planner('dubins', Setup.of('sim_paper')))
     full = [ms for ms, n in zip(record.controller_ms, record.obstacles) if n == count]
     return {'controller': formulation, 'solver': solver, 'obstacles': count, 'step_ms': full,
             'outcome': record.outcome, 'failures': record.failures,
@@ -151,20 +152,12 @@ COMPARE_CONFIGS = [
     ('mdd1 ipopt_jit', 'mdd1', 'ipopt_jit', {}),
     ('mdd1 fatrop', 'mdd1', 'fatrop', {}),
     ('mdd1 fatrop_jit', 'mdd1', 'fatrop_jit', {}),
-    ('mdd1 fatrop_jit 1 disc', 'mdd1', 'fatrop_jit', {'footprint_discs': 1}),
-    ('mdd1 fatrop_jit 3 discs', 'mdd1', 'fatrop_jit', {'footprint_discs': 3}),
+    ('mdd1 fatrop_jit cover 0.3 m wider', 'mdd1', 'fatrop_jit', {'cover_tolerance': 0.3}),
     ('mdd1 fatrop_jit 4 facets', 'mdd1', 'fatrop_jit', {'facets_per_obstacle': 4}),
     ('mdd2 ipopt_default', 'mdd2', 'ipopt_default', {}),
     ('mdd2 fatrop_jit', 'mdd2', 'fatrop_jit', {}),
     ('mpc_dcbf ipopt_default', 'mpc_dcbf', 'ipopt_default', {}),
 ]
-
-
-def _reference_planner(name: str, vehicle: VehicleParams):
-    if name == 'neural_dubins':
-        from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
-        return NeuralDubinsPlanner(PlannerParams(), vehicle)
-    return DubinsPlanner(vehicle)
 
 
 def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[List[str]] = None,
@@ -180,8 +173,9 @@ def compare(seeds: int = 3, planner: str = 'neural_dubins', labels: Optional[Lis
         if labels and label not in labels:
             continue
         controller = MpcController(MpcParams(formulation=formulation, solver=solver, **extra), vehicle)
-        records = [run_closed_loop(generate_square(seed), vehicle, controller, _reference_planner(planner, vehicle),
-                                   command_delay=command_delay) for seed in range(seeds)]
+        reference = make_planner(planner, Setup.of('sim_paper'))
+        records = [run_closed_loop(generate_square(seed), vehicle, controller, reference, command_delay=command_delay)
+                   for seed in range(seeds)]
         steps = [ms for r in records for ms in r.controller_ms]
         solves = [ms for r in records for ms in r.solve_ms]
         reasons: Dict[str, int] = {}

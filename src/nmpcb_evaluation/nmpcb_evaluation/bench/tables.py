@@ -23,7 +23,7 @@ from nmpcb_controller import formulations
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
 from nmpcb_evaluation.bench.jobs import run_jobs
-from nmpcb_evaluation.closed_loop import DubinsPlanner, SimulatedPerception, run_closed_loop
+from nmpcb_evaluation.closed_loop import SimulatedPerception, run_closed_loop
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE
 from nmpcb_planner.planner import PlannerParams
@@ -60,6 +60,7 @@ class Setup:
     vehicle: VehicleParams
     sim: SimParams
     planner: PlannerParams
+    dubins: PlannerParams
     mpc: MpcParams
     lidar: LidarParams
     perception: PerceptionParams
@@ -73,6 +74,7 @@ class Setup:
         return cls(vehicle=config_params(config, VehicleParams, '/**', 'vehicle.'),
                    sim=config_params(config, SimParams, 'ackermann_sim', 'sim.'),
                    planner=config_params(config, PlannerParams, 'neural_dubins_planner', 'planner.'),
+                   dubins=config_params(config, PlannerParams, 'dubins_planner', 'planner.'),
                    mpc=config_params(config, MpcParams, 'mpc_controller'),
                    lidar=config_params(config, LidarParams, 'ackermann_sim', 'lidar.'),
                    perception=config_params(config, PerceptionParams, 'scan_to_polygons'),
@@ -80,19 +82,17 @@ class Setup:
 
 
 def make_planner(name: str, setup: Setup) -> Callable:
-    """Return a reference planner for the closed loop, by its name in docs/design.md.
+    """Return a planner for the closed loop, by its name in docs/design.md.
 
-    It is set as the config sets its node; the obstacle-unaware Dubins baseline drives at the
-    Neural Dubins planner's reference speed and radius, and 'rda_dubins' is RDA on that
-    reference instead of its global path.
+    It is the code its node runs, set as the config sets the node ('dubins': the dubins_planner
+    node's planner, without the network); 'rda_dubins' is RDA on the Dubins reference instead of
+    its global path.
     """
-    vehicle, params = setup.vehicle, setup.planner
-    if name == 'dubins':
-        return DubinsPlanner(vehicle, speed=params.reference_speed, radius_factor=params.radius_factor,
-                             step=params.path_step, decel=params.goal_decel)
-    if name == 'neural_dubins':
+    vehicle = setup.vehicle
+    if name in ('neural_dubins', 'dubins'):
         from nmpcb_planner.planner import NeuralDubinsPlanner
-        return NeuralDubinsPlanner(params, vehicle)
+        return NeuralDubinsPlanner(setup.planner if name == 'neural_dubins' else setup.dubins, vehicle,
+                                   use_network=name == 'neural_dubins')
     if name in ('rda', 'rda_dubins'):
         return closed_loop_planner(vehicle, replace(setup.rda, reference='global' if name == 'rda' else 'dubins'))
     raise ValueError(f'unknown planner {name!r}')

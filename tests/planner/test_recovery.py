@@ -1,0 +1,157 @@
+"""Deadlock recovery in the planner's core and in the in-process closed loop.
+
+A lack of progress is found, the car backs out along a clear way and takes a route around, and
+a goal no route reaches is given up (the same in the graph: tests/bringup/test_recovery_graph.py).
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from nmpcb_common.geometry import ConvexPolygon, clearance
+from nmpcb_common.scenario import Scenario
+from nmpcb_common.vehicle import VehicleParams
+from nmpcb_controller.controller import MpcController
+from nmpcb_controller.ocp import MpcParams
+from nmpcb_evaluation.closed_loop import run_closed_loop
+from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
+from nmpcb_planner.recovery import NORMAL, REVERSE, ROUTE, UNREACHABLE, Recovery, RecoveryParams
+
+CAR = VehicleParams()
+PARAMS = RecoveryParams()
+GOAL = np.array([40.0, 0.0, 0.0])
+# A wall across the way, too wide to pass, its ends bent towards the car, the goal behind it.
+WALL = ConvexPolygon.rectangle(20.0, 0.0, 1.0, 16.0)
+BENT_WALL = [WALL, ConvexPolygon.rectangle(17.0, 7.5, 6.0, 1.0), ConvexPolygon.rectangle(17.0, -7.5, 6.0, 1.0)]
+# Four walls round the goal: no way in.
+BOX = [ConvexPolygon.rectangle(40.0, 7.0, 14.0, 1.0), ConvexPolygon.rectangle(40.0, -7.0, 14.0, 1.0),
+       ConvexPolygon.rectangle(33.0, 0.0, 1.0, 15.0), ConvexPolygon.rectangle(47.0, 0.0, 1.0, 15.0)]
+
+
+def _recovery(**changes) -> Recovery:
+    return Recovery(replace(PARAMS, **changes), CAR, turning_radius=1.2 * CAR.min_turning_radius,
+                    goal_decel=1.0, path_step=0.25)
+
+
+def test_a_car_that_comes_nearer_the_goal_is_left_alone():
+    recovery = _recovery()
+    for k in range(200):
+        pose = np.array([0.2 * k, 0.0, 0.0])             # 2 m/s
+        assert recovery.step(pose, GOAL, [], 0.1 * k) is None
+    assert recovery.mode == NORMAL and recovery.deadlocks == 0
+
+
+@pytest.mark.parametrize('motion', ['stall', 'loop'])
+def test_a_stall_or_a_loop_is_a_deadlock_after_the_window(motion):
+    recovery = _recovery()
+    found = None
+    for k in range(200):
+        t = 0.1 * k
+        angle = 0.3 * t
+        pose = (np.array([10.0, 0.0, 0.0]) if motion == 'stall'
+                else np.array([10.0 + 5 * np.sin(angle), 5 - 5 * np.cos(angle), angle]))   # circles, 5 m radius
+        if recovery.step(pose, GOAL, [], t) is not None:
+            found = t
+            break
+    # A stall from the start; a loop once its nearest point to the goal is passed (a quarter turn).
+    latest = PARAMS.progress_window + (0.2 if motion == 'stall' else np.pi / 2 / 0.3 + 0.2)
+    assert found is not None and PARAMS.progress_window <= found <= latest
+    assert recovery.deadlocks == 1
+
+
+def _stall_before_the_wall(recovery, until: float):
+    pose = np.array([15.0, 0.0, 0.0])                    # the front bumper 0.7 m from the wall
+    for k in range(int(until / 0.1)):
+        step = recovery.step(pose, GOAL, [WALL], 0.1 * k)
+    return pose, step
+
+
+def test_a_stalled_car_backs_out_along_a_clear_way_then_takes_a_route_round():
+    recovery = _recovery()
+    pose, step = _stall_before_the_wall(recovery, PARAMS.progress_window + 0.5)
+    assert step.source == REVERSE and recovery.mode == REVERSE
+    plan = step.plan
+    assert np.all(plan.speeds[:-1] < 0) and plan.speeds[-1] == 0.0      # backwards, to a stop
+    assert np.allclose(plan.poses[:, 2], 0.0) and np.all(np.diff(plan.poses[:, 0]) < 0)
+    assert all(clearance(CAR.footprint(*p), [WALL]) >= PARAMS.reverse_clearance for p in plan.poses)
+    # Backed out far enough, a route leaves the way the car faces, round the wall's end.
+    t = PARAMS.progress_window + 0.3
+    for x in np.arange(15.0, 3.0, -0.25):
+        step = recovery.step(np.array([x, 0.0, 0.0]), GOAL, [WALL], t)
+        t += 0.25
+        if step.source == ROUTE:
+            break
+    assert step.source == ROUTE
+    route = step.plan.poses
+    assert np.any(np.abs(route[:, 1]) > 8.0 + CAR.width / 2)              # beyond the wall's end
+    assert np.min(WALL.signed_distance(route[:, :2])) >= CAR.width / 2 + PARAMS.route_clearance - 0.3
+    assert np.all(step.plan.speeds[:-1] > 0) and np.all(step.plan.speeds <= PARAMS.route_speed + 1e-9)
+
+
+def test_with_nothing_clear_behind_the_route_comes_at_once():
+    behind = ConvexPolygon.rectangle(13.6, 0.0, 1.0, 4.0)                # 0.1 m behind the rear bumper
+    recovery = _recovery()
+    pose = np.array([15.0, 0.0, 0.0])
+    for k in range(int((PARAMS.progress_window + 0.5) / 0.1)):
+        step = recovery.step(pose, GOAL, [WALL, behind], 0.1 * k)
+    assert step.source == ROUTE
+
+
+def test_a_goal_no_route_reaches_is_given_up_and_taken_up_again_when_a_way_opens():
+    recovery = _recovery()
+    pose = np.array([31.0, 0.0, 0.0])
+    for k in range(int((PARAMS.progress_window + 0.5) / 0.1)):
+        step = recovery.step(pose, GOAL, BOX, 0.1 * k)
+    assert step.source == UNREACHABLE and recovery.mode == UNREACHABLE
+    assert len(step.plan.times) == 1 and step.plan.speeds[0] == 0.0 and np.allclose(step.plan.end, pose)
+    opened = BOX[:2] + BOX[3:]                                           # the wall facing the car is gone
+    step = recovery.step(pose, GOAL, opened, PARAMS.progress_window + 0.5 + PARAMS.route_replan_period)
+    assert step.source == ROUTE
+
+
+def test_the_parameters_are_checked():
+    with pytest.raises(ValueError):
+        RecoveryParams(progress_window=0.0)
+    with pytest.raises(ValueError):
+        RecoveryParams(route_clearance=-0.1)
+
+
+# --- in the closed loop --------------------------------------------------------------------
+
+def _scenario(obstacles, name):
+    return Scenario(name=name, start=np.array([0.0, 0.0, 0.0]), goal=GOAL, obstacles=obstacles,
+                    bounds=np.array([-10.0, -20.0, 50.0, 20.0]), time_limit=90.0)
+
+
+def _stack():
+    planner = NeuralDubinsPlanner(PlannerParams(), CAR, use_network=False)   # straight at the goal
+    controller = MpcController(MpcParams(solver='ipopt', deadline=1.0), CAR)
+    return planner, controller
+
+
+@pytest.mark.slow
+def test_the_car_backs_out_of_a_wall_too_wide_and_reaches_the_goal_round_it():
+    planner, controller = _stack()
+    record = run_closed_loop(_scenario(BENT_WALL, 'wide_wall'), CAR, controller, planner)
+    assert record.outcome == 'goal_reached', record.outcome
+    assert planner.recovery.deadlocks >= 1
+    assert np.min(record.trajectory[:, 2]) < -0.3                      # it backed out
+    assert np.max(np.abs(record.trajectory[:, 1])) > 8.0               # round the wall's end
+    assert record.min_clearance >= MpcParams().clearance_margin - 0.05
+
+
+@pytest.mark.slow
+def test_an_unreachable_goal_is_given_up_in_the_configured_time_with_the_car_still():
+    planner, controller = _stack()
+    record = run_closed_loop(_scenario(BOX, 'boxed_goal'), CAR, controller, planner)
+    assert record.outcome == 'goal_unreachable'
+    # Given up one progress window after the car last came progress_distance nearer the goal (as
+    # the watch counts it), then braked to a stop.
+    best, last_progress = np.inf, 0.0
+    for k, (x, y, speed, _) in enumerate(record.trajectory):
+        distance = np.hypot(x - GOAL[0], y - GOAL[1])
+        if distance <= best - PARAMS.progress_distance:
+            best, last_progress = distance, 0.1 * k
+    braking = np.max(np.abs(record.trajectory[:, 2])) / CAR.max_accel + 0.5
+    assert record.time <= last_progress + PARAMS.progress_window + 0.3 + braking
+    assert abs(record.trajectory[-1, 2]) < 0.05 and record.min_clearance > 0.0
