@@ -59,16 +59,26 @@ def run_jobs(jobs: Sequence[tuple], worker: Callable[[tuple], dict], label: str,
         return results
     workers = max(1, min(processes or os.cpu_count() or 1, len(todo)))
     start = time.monotonic()
+    pool = None
+    if workers == 1:
+        # In this process: a fork of a process that has used ROS (a test session) can inherit
+        # a lock another thread held, and hang in rclpy.init.
+        one_thread()
+        finished = map(_keyed(worker), todo)
+    else:
+        pool = multiprocessing.get_context('fork').Pool(workers, initializer=one_thread)
+        finished = pool.imap_unordered(_keyed(worker), todo)
     out = open(journal, 'a') if journal else None
     try:
-        with multiprocessing.get_context('fork').Pool(workers, initializer=one_thread) as pool:
-            for i, (job, result) in enumerate(pool.imap_unordered(_keyed(worker), todo), 1):
-                results.append(result)
-                if out:
-                    out.write(json.dumps({'job': _key(job), 'result': result}) + '\n')
-                    out.flush()
-                progress(i, len(todo), start, f'{label}: {len(jobs) - len(todo) + i}/{len(jobs)} runs')
+        for i, (job, result) in enumerate(finished, 1):
+            results.append(result)
+            if out:
+                out.write(json.dumps({'job': _key(job), 'result': result}) + '\n')
+                out.flush()
+            progress(i, len(todo), start, f'{label}: {len(jobs) - len(todo) + i}/{len(jobs)} runs')
     finally:
+        if pool is not None:
+            pool.terminate()
         if out:
             out.close()
     print(file=sys.stderr)
