@@ -1,5 +1,7 @@
 """The ackermann_sim node as a driver stand-in: real process, real topics."""
 import math
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -99,6 +101,26 @@ def test_watchdog_stops_the_car_when_commands_stop(scenario_file):
         assert time.monotonic() - silence < 0.2 + 0.3
         graph.wait_for('odom', Odometry, lambda m: speed_of(m) == 0.0, timeout=0.2 + 1.0 + 1.0)
         assert time.monotonic() - silence < 0.2 + 2.0 / 2.0 + 0.6
+
+
+def test_a_starved_simulator_does_not_mistake_commands_sent_on_time_for_late_ones(scenario_file):
+    with Graph() as graph:
+        sim = graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': scenario_file})
+        graph.wait_for('odom', Odometry, timeout=15)
+        cmd = Commander(graph)
+        cmd.speed = 2.0
+        graph.wait_for('odom', Odometry, lambda m: speed_of(m) > 1.99, timeout=10)
+        for _ in range(3):          # the sim's process is not scheduled for longer than the watchdog
+            os.kill(sim.pid, signal.SIGSTOP)
+            time.sleep(0.5)
+            os.kill(sim.pid, signal.SIGCONT)
+            time.sleep(0.5)
+        since = time.monotonic()
+        diag = graph.wait_for('diagnostics', DiagnosticArray, lambda m: any(
+            s.name.endswith('ackermann_sim') for s in m.status), timeout=5, since=since)
+        values = {kv.key: kv.value for s in diag.status for kv in s.values}
+        assert values['watchdog_stops'] == '0'
+        assert min(speed_of(m) for m in graph.messages('odom', Odometry)[-20:]) > 1.99
 
 
 def test_bad_commands_are_counted_and_brake_the_car(scenario_file):

@@ -42,6 +42,10 @@ class SimNodeParams:
     scenario: str = param('default', '', 'embedded scenario name or a scenario YAML path')
     seed: int = param(0, '', 'seed of the LiDAR noise and dropouts')
     odom_rate: float = param(50.0, 'Hz', 'odom, and the physics catching up with the wall clock')
+    catch_up_step: float = param(0.1, 's', 'most physics time one odom tick advances: a simulator that was not '
+                                 'scheduled for a while catches up over several ticks, taking the commands '
+                                 'delivered meanwhile at the moments they were sent (keep it under the watchdog\'s '
+                                 'command_timeout)')
     imu_rate: float = param(50.0, 'Hz', 'publishing of imu/data')
     publish_clock: bool = param(False, '', "publish /clock from the simulator's time")
     clock_rate: float = param(100.0, 'Hz', '/clock, when published')
@@ -73,7 +77,7 @@ class AckermannSim(Node):
         self.sim_params = sim_params
         self.lidar = Lidar(lidar_params, np.random.default_rng(self.p.seed))
         self.sim = None
-        self.epoch = self.get_clock().now().nanoseconds * 1e-9
+        self.epoch = self._wall_now()
         self._wall_start = self.epoch
         self._last_outcome = None
 
@@ -83,7 +87,9 @@ class AckermannSim(Node):
         self.imu_pub = self.create_publisher(Imu, 'imu/data', SENSOR_QOS)
         self.status_pub = self.create_publisher(String, 'sim/status', LATCHED_QOS)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, LATEST_QOS)
+        # Every command delivered is kept (not only the latest), so that a simulator that was
+        # not scheduled for a while still applies each at the moment it was sent.
+        self._cmd_sub = self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, RELIABLE_QOS)
         self.create_timer(1.0 / self.p.odom_rate, self._on_physics)
         self.create_timer(1.0 / lidar_params.rate, self._on_scan)
         self.create_timer(1.0 / self.p.imu_rate, self._on_imu)
@@ -108,7 +114,7 @@ class AckermannSim(Node):
         """Start (or restart) the car in a scenario; stamps stay continuous across restarts."""
         if self.sim is not None:
             self.epoch += self.sim.time
-            self._wall_start = self.get_clock().now().nanoseconds * 1e-9
+            self._wall_start = self._wall_now()
         self.sim = Simulator(scenario, self.vehicle, self.sim_params)
         self._last_outcome = None
         self._ground_truth = [(i, o.as_polygon(self.p.circle_sides)) for i, o in enumerate(scenario.obstacles)]
@@ -137,7 +143,13 @@ class AckermannSim(Node):
     def _stamp(self):
         return seconds_to_stamp(self.epoch + self.sim.time)
 
-    def _on_cmd_vel(self, msg) -> None:
+    def _on_cmd_vel(self, msg, info) -> None:
+        """Apply a command at the moment it was sent, as a driver with a core of its own would.
+
+        When this process was starved, physics first catches up to that moment: a command sent
+        on time never counts as late for the watchdog because the simulator ran late.
+        """
+        self._advance_to(min(info['source_timestamp'] * 1e-9, self._wall_now()))
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         try:
             self.sim.command(twist.linear.x, twist.angular.z)
@@ -145,11 +157,24 @@ class AckermannSim(Node):
             self.diag.count('rejected_commands')
             self.get_logger().warning(f'cmd_vel rejected, braking: {err}', throttle_duration_sec=1.0)
 
-    def _on_physics(self) -> None:
-        wall = self.get_clock().now().nanoseconds * 1e-9
+    def _wall_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _advance_to(self, wall: float) -> None:
+        """Step physics up to a wall-clock time (the run's clock is the wall clock)."""
         behind = (wall - self._wall_start) - self.sim.time
         if behind > 0:
             self.sim.step(behind)
+
+    def _on_physics(self) -> None:
+        # Commands already delivered come first, each at its own moment; then physics goes on
+        # towards the wall clock, by at most a catch-up step: after a stall of this process, the
+        # commands sent meanwhile may still be on their way.
+        sub = self._cmd_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._on_cmd_vel(*taken)
+        self._advance_to(min(self._wall_now(), self._wall_start + self.sim.time + self.p.catch_up_step))
         self._publish_odom()
         if self.sim.outcome != self._last_outcome:
             self._publish_status()
