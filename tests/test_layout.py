@@ -28,7 +28,8 @@ ALLOWED = {
 SOFT = {'nmpcb_bringup': {'nmpcb_sim', 'nmpcb_evaluation'}}
 # Modules that are ROS shells: nodes and the helpers they share.
 SHELLS = {'nmpcb_common.node', 'nmpcb_common.inputs', 'nmpcb_bag.replay', 'nmpcb_bringup.demo',
-          'nmpcb_evaluation.testing', 'nmpcb_evaluation.bench.soak', 'nmpcb_evaluation.bench.graph'}
+          'nmpcb_evaluation.testing', 'nmpcb_evaluation.bench.soak', 'nmpcb_evaluation.bench.graph',
+          'nmpcb_evaluation.bench.stops'}
 
 
 def modules(package: str):

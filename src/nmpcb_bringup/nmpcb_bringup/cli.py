@@ -17,6 +17,7 @@ BENCHES = {
     'tables': 'nmpcb_evaluation.bench.tables',
     'graph': 'nmpcb_evaluation.bench.graph',
     'soak': 'nmpcb_evaluation.bench.soak',
+    'stops': 'nmpcb_evaluation.bench.stops',
 }
 
 
@@ -218,12 +219,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--minutes', type=float, help='soak: how long to run (default 30)')
     bench.add_argument('--perception', action='store_true',
                        help='tables: obstacles through simulated scans and the perception core, not known')
-    bench.add_argument('--journal', help='controller, tables, graph: JSONL of finished runs; a rerun with it resumes')
+    bench.add_argument('--journal',
+                       help='controller, tables, graph, stops: JSONL of finished runs; a rerun with it resumes')
     bench.add_argument('--config', help='tables, graph: the car and node settings of this config (default sim_paper)')
     bench.add_argument('--scale', type=float, help='tables: world scale of the generated scenarios (default 1)')
     bench.add_argument('--pairs', nargs='+', metavar='PLANNER+CONTROLLER', help='tables, graph: only these pairs')
     bench.add_argument('--runs', type=int,
-                       help='controller, tables, graph: scenarios of each kind (default 20, 50, 50)')
+                       help='controller, tables, graph: scenarios of each kind (default 20, 50, 50); '
+                            'stops: start/stop cycles (default 50)')
     bench.add_argument('--families', nargs='+', metavar='FAMILY',
                        help='tables, graph: scenario families (square line line_large dense gap trap reverse_start; '
                             'default: tables square line, graph all)')

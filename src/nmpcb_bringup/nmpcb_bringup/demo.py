@@ -172,7 +172,7 @@ def run_scenario(run: GraphRun) -> dict:
     # (wall time, each node's CPU seconds) when the car first moved.
     driving: Optional[Tuple[float, Dict[str, Optional[float]]]] = None
     output = open(out / 'graph.log', 'w') if run.quiet else sys.stdout
-    with ProcessGroup(env, output=output, log_dir=out) as group:
+    with ProcessGroup(env, output=output, log_dir=out) as group, group.stopped_by_signals():
         for spec in specs:
             group.start(spec)
         limit = (run.scenario.time_limit + STARTUP_ALLOWANCE_S) if with_sim else float('inf')
@@ -191,11 +191,14 @@ def run_scenario(run: GraphRun) -> dict:
             interrupted = True
         ended = (time.monotonic(), _cpu_now(group))
         rss = {name: peak_rss_mb(proc.pid) for name, proc in group.processes.items()}
-        if monitor is not None and monitor.status in END_STATES:
+        if monitor is not None and monitor.status in END_STATES and not interrupted:
             # The simulator's diagnostics of the end state: time, clearance, watchdog brakes.
             seen = monitor.sim_values_count
-            group.wait(lambda: monitor.sim_values_count > seen and monitor.sim_values.get('outcome') == monitor.status,
-                       timeout=FINAL_DIAGNOSTICS_S)
+            try:
+                group.wait(lambda: monitor.sim_values_count > seen
+                           and monitor.sim_values.get('outcome') == monitor.status, timeout=FINAL_DIAGNOSTICS_S)
+            except KeyboardInterrupt:
+                interrupted = True
         died_early = group.dead()
         exit_codes = group.stop()
     if run.quiet:

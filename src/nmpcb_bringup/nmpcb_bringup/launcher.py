@@ -6,6 +6,7 @@ tied to this process with PR_SET_PDEATHSIG, so a killed launcher leaves no orpha
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -21,6 +22,8 @@ from typing import Callable, Dict, List, Optional, TextIO, Tuple
 import yaml
 
 DEFAULT_DOMAIN_ID = '42'
+# What stops a graph: Ctrl-C, a supervisor's stop, a closed terminal.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _PR_SET_PDEATHSIG = 1
 
 
@@ -97,6 +100,8 @@ class ProcessGroup:
         self._threads: List[threading.Thread] = []
         self._lock = threading.Lock()
         self._overrides_dir = tempfile.TemporaryDirectory(prefix='nmpcb-params-')
+        self._stopping = False
+        self._signalled = False
 
     def __enter__(self) -> 'ProcessGroup':
         return self
@@ -143,6 +148,28 @@ class ProcessGroup:
             time.sleep(poll)
         return False
 
+    @contextlib.contextmanager
+    def stopped_by_signals(self):
+        """Let SIGINT, SIGTERM and SIGHUP stop the graph, whatever this process inherited.
+
+        A launcher started in the background by a non-interactive shell inherits SIGINT as
+        ignored, and Python then installs no handler for it. Within the block the first signal
+        raises KeyboardInterrupt, and the caller stops the graph. Signals once the stop has begun
+        do not cut it short: its own deadlines end it, and the recorder gets to close its bag.
+        """
+        def handler(signum, frame) -> None:
+            if self._stopping or self._signalled:
+                print(f'{signal.Signals(signum).name}: already stopping the graph', file=sys.stderr)
+                return
+            self._signalled = True
+            raise KeyboardInterrupt
+        previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+        try:
+            yield
+        finally:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
     def signal(self, name: str, sig: int) -> None:
         proc = self.processes[name]
         if proc.poll() is None:
@@ -150,6 +177,7 @@ class ProcessGroup:
 
     def stop(self, grace: float = 5.0) -> Dict[str, int]:
         """SIGINT every child, then SIGTERM, then SIGKILL; returns each child's exit code."""
+        self._stopping = True
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = [n for n, p in self.processes.items() if p.poll() is None]
             if not alive:

@@ -8,9 +8,12 @@ Node modules import this; the pure cores never do.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import gc
+import os
 import signal
 import threading
+import time
 from typing import Any, Callable, Dict, Sequence, Tuple, Type, TypeVar
 
 import rclpy
@@ -25,6 +28,10 @@ from nmpcb_common.params import field_default, field_info
 
 T = TypeVar('T')
 _STOP_POLL_S = 0.1
+# A node's shutdown ends within this, or the process exits hard [s].
+SHUTDOWN_DEADLINE_S = 3.0
+# How often a node looks whether its parent is still there [s].
+PARENT_POLL_S = 0.5
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -143,17 +150,27 @@ def _format(value: Any) -> str:
 
 
 def spin_node(factory: Callable[[], Node], args=None) -> None:
-    """Run the body of every node's main(): init, spin, clean shutdown on Ctrl-C or SIGTERM.
+    """Run the body of every node's main(): init, spin, and a shutdown that always ends.
 
-    SIGINT and SIGTERM only set a flag that the spin loop checks between callbacks, and the
-    node is destroyed before the context shuts down: rclpy's own handlers shut the context
-    down under a running callback, which then fails in take/publish like a crash.
+    SIGINT, SIGTERM and SIGHUP set a flag that the spin loop checks between callbacks (rclpy's
+    own handlers would shut the context down under a running callback, which then fails in
+    take/publish like a crash); a second signal exits at once. The shutdown takes the node out
+    of its executor and shuts the executor down before it destroys the node (destroying a node
+    its executor still holds spun forever once), and is bounded: past SHUTDOWN_DEADLINE_S the
+    process exits hard, printing where it hung. A node whose parent (the launcher) is gone stops
+    by itself, whatever became of the parent-death signal.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
+
+    def on_signal(signum, frame) -> None:
+        if stop.is_set():
+            os._exit(128 + signum)
+        _begin_stop(stop)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
+    threading.Thread(target=_stop_without_parent, args=(stop, os.getppid()), daemon=True).start()
+    node = executor = None
     try:
         node = factory()
         # What the node built at start-up (network, solver, messages' classes) lives as long as
@@ -168,6 +185,27 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # A C-level watchdog (it needs no GIL): whatever hangs below, the process ends.
+        faulthandler.dump_traceback_later(SHUTDOWN_DEADLINE_S, exit=True)
+        if executor is not None:
+            if node is not None:
+                executor.remove_node(node)
+            executor.shutdown(timeout_sec=SHUTDOWN_DEADLINE_S / 2)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
+
+
+def _begin_stop(stop: threading.Event) -> None:
+    """Ask the spin loop to stop, with a hard exit if it never gets there (a callback that hangs)."""
+    faulthandler.dump_traceback_later(2 * SHUTDOWN_DEADLINE_S, exit=True)
+    stop.set()
+
+
+def _stop_without_parent(stop: threading.Event, parent: int) -> None:
+    """Stop the node once its parent is gone (the process is then adopted: a new parent id)."""
+    while not stop.is_set():
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            _begin_stop(stop)
