@@ -75,6 +75,7 @@ neural_dubins_planner:
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
     goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 1.0       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
+    autostart: true                # configure and activate at start-up (false: wait for a lifecycle manager)
     planner.model_path: ''         # model checkpoint (.pt); a bare name = one shipped in the package ('' = the paper car's)
     planner.reference_speed: 3.0   # m/s, cruise speed of the reference
     planner.goal_decel: 1.0        # m/s^2, deceleration of the reference into the goal
@@ -108,6 +109,7 @@ dubins_planner:
     frame_id: odom                 # frame of odom, goal_pose, obstacles and plan
     goal: [.nan, .nan, .nan]       # m, m, rad: [x, y, theta] used until a goal_pose arrives; NaN = none
     odom_jump_tolerance: 1.0       # m, odometry moving farther than the car can drive plus this between two messages is a jump (a reset, a new scenario): the planner starts a new episode
+    autostart: true                # configure and activate at start-up (false: wait for a lifecycle manager)
     planner.model_path: ''         # unused by the obstacle-unaware baseline
     planner.reference_speed: 3.0   # m/s, cruise speed of the reference
     planner.goal_decel: 1.0        # m/s^2, deceleration of the reference into the goal
@@ -190,6 +192,7 @@ mpc_controller:
     publish_drive: true                 # also publish ackermann drive where ackermann_msgs imports
     base_frame: base_link               # frame of cmd_vel
     odom_frame: odom                    # frame of plan, obstacles and local_plan
+    autostart: true                     # configure and activate at start-up (false: wait for a lifecycle manager)
     formulation: mdd1                   # mdd1 | mdd2 | mpc_dcbf
     solver: fatrop_jit                  # ipopt_default (the paper: default options, cold start) | ipopt | ipopt_jit | fatrop | fatrop_jit
     horizon: 11                         # N, prediction steps

@@ -251,6 +251,15 @@ def test_use_sim_time_sets_every_node_but_the_simulator_which_publishes_the_cloc
         assert all(per_run_parameters(n)['use_sim_time'] is flag for n in nodes.values())
 
 
+def test_autostart_reaches_exactly_the_lifecycle_nodes(fake_launch):
+    for value, flag in (('true', True), ('false', False)):
+        for planner in ('neural_dubins', 'dubins'):
+            nodes = by_name(launched('sim.launch.py', autostart=value, planner=planner))
+            managed = {name for name, node in nodes.items() if 'autostart' in per_run_parameters(node)}
+            assert managed == {'mpc_controller', f'{planner}_planner'}
+            assert all(per_run_parameters(nodes[name])['autostart'] is flag for name in managed)
+
+
 def test_scenario_seed_and_ground_truth_reach_the_simulator(fake_launch):
     nodes = by_name(launched('sim.launch.py', scenario='default_small', seed=7, ground_truth='true'))
     sim = per_run_parameters(nodes['ackermann_sim'])

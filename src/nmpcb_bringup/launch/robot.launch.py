@@ -40,6 +40,9 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
                               description='which planner node runs'),
         DeclareLaunchArgument('controller', default_value='mdd1', choices=list(graph.CONTROLLERS),
                               description="mpc_controller's formulation"),
+        DeclareLaunchArgument('autostart', default_value='true', choices=FLAGS,
+                              description='bring the lifecycle nodes (controller, planner) to active at start-up; '
+                                          'false: a lifecycle manager does'),
         DeclareLaunchArgument('record', default_value='false', choices=FLAGS,
                               description='record an MCAP bag with mcap_recorder'),
         DeclareLaunchArgument('record_output', default_value='',
@@ -113,6 +116,8 @@ def graph_nodes(context, with_sim: bool) -> List[Node]:
         per_run = dict(spec.parameters)
         if spec.name != graph.SIM:
             per_run['use_sim_time'] = use_sim_time
+        if spec.name in graph.MANAGED:
+            per_run['autostart'] = arg['autostart'] == 'true'
         parameters.append(per_run)
         nodes.append(Node(package=graph.package_of(spec), executable=spec.name, name=spec.name,
                           namespace=namespace, parameters=parameters, remappings=remappings,

@@ -40,6 +40,9 @@ PLANNERS = {
 }
 # Controller choice: the formulations mpc_controller has (nmpcb_controller.formulations).
 CONTROLLERS = formulations.NAMES
+# Lifecycle (managed) nodes: their `autostart` parameter brings them to active, unless a
+# lifecycle manager is to do it.
+MANAGED = (CONTROLLER, PLANNERS['neural_dubins'][0], PLANNERS['dubins'][0])
 
 
 class NotInstalled(RuntimeError):

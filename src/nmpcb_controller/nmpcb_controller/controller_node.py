@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from std_srvs.srv import SetBool
 
 from nmpcb_common.inputs import PlanningInputs
 from nmpcb_common.msgconv import path_to_plan, plan_to_path
@@ -52,6 +54,7 @@ class ControllerNodeParams:
     publish_drive: bool = param(True, '', 'also publish ackermann drive where ackermann_msgs imports')
     base_frame: str = param('base_link', '', 'frame of cmd_vel')
     odom_frame: str = param('odom', '', 'frame of plan, obstacles and local_plan')
+    autostart: bool = param(True, '', 'configure and activate at start-up (false: wait for a lifecycle manager)')
 
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
@@ -63,14 +66,23 @@ class ControllerNodeParams:
 PARAMETERS = (('', ControllerNodeParams), ('', MpcParams), ('vehicle.', VehicleParams))
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
+    """The controller as a managed node: it follows plans only while active and enabled.
+
+    Unconfigured, inactive, or disabled by the `enable` service (std_srvs/SetBool), it commands a
+    stop (zero speed: the driver brakes within its limits) every control period, and keeps doing
+    so; configuring builds the OCPs, activating starts from a fresh warm start.
+    """
+
     def __init__(self):
         super().__init__('mpc_controller')
         self.p, self.mpc_params, self.vehicle = declare_parameters(self, PARAMETERS)
         if abs(self.mpc_params.dt * self.p.control_rate - 1.0) > 1e-6:
             self.get_logger().warning(f'dt {self.mpc_params.dt} s differs from 1 / control_rate; '
                                       'the prediction and the control period disagree')
-        self.controller = MpcController(self.mpc_params, self.vehicle)
+        self.controller: Optional[MpcController] = None
+        self._active = False
+        self._enabled = True
         self.diag = Diagnostics(self)
         self.diag.set('formulation', self.mpc_params.formulation)
         self.diag.set('solver', self.mpc_params.solver)
@@ -90,6 +102,45 @@ class ControllerNode(Node):
         # 1 / _TIMER_CHECKS_PER_PERIOD of a period.
         self.create_timer(self._period / _TIMER_CHECKS_PER_PERIOD if self.p.step_on_obstacles else self._period,
                           self._on_timer)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        if self.p.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # --- the lifecycle ----------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.controller = MpcController(self.mpc_params, self.vehicle)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.controller.reset()
+        self._active = True
+        self.get_logger().info('active: following plans')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self.get_logger().info('inactive: commanding a stop')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.controller = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        """Take the operator's button: false stops the car (and holds it), true lets it go on."""
+        if request.data and not self._enabled and self.controller is not None:
+            self.controller.reset()
+        self._enabled = bool(request.data)
+        response.success = True
+        response.message = 'enabled' if self._enabled else 'disabled: commanding a stop'
+        self.get_logger().info(response.message)
+        return response
 
     def _now(self) -> float:
         return self.inputs.now()
@@ -114,6 +165,12 @@ class ControllerNode(Node):
     def _step(self) -> None:
         now = self._now()
         self._last_step = now
+        if not self._active:
+            self._brake('inactive')
+            return
+        if not self._enabled:
+            self._brake('disabled')
+            return
         if self.inputs.state is None or self.inputs.odom_age() > self.p.odom_timeout:
             self._brake('odom_stale')
             return

@@ -145,3 +145,19 @@ class Graph:
     def messages(self, topic: str, msg_type) -> List:
         with self._cond:
             return [m for _, m in self._inbox.get((topic, msg_type), [])]
+
+    def call(self, service: str, srv_type, request, timeout: float = 10.0):
+        """Call a service of the graph and return its response; AssertionError on timeout."""
+        client = self.node.create_client(srv_type, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise AssertionError(f'service {service!r} not available within {timeout} s')
+            future = client.call_async(request)
+            deadline = time.monotonic() + timeout
+            while not future.done():
+                if time.monotonic() > deadline:
+                    raise AssertionError(f'no response from {service!r} within {timeout} s')
+                time.sleep(0.01)
+            return future.result()
+        finally:
+            self.node.destroy_client(client)

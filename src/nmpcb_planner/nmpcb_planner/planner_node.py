@@ -14,7 +14,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import String
 
 from nmpcb_common.inputs import PlanningInputs
@@ -41,6 +41,7 @@ class PlannerNodeParams:
     odom_jump_tolerance: float = param(1.0, 'm', 'odometry moving farther than the car can drive plus this between '
                                        'two messages is a jump (a reset, a new scenario): the planner starts a new '
                                        'episode')
+    autostart: bool = param(True, '', 'configure and activate at start-up (false: wait for a lifecycle manager)')
 
     def __post_init__(self):
         if not (self.rate > 0 and self.odom_jump_tolerance > 0):
@@ -56,15 +57,22 @@ PARAMETERS = (('', PlannerNodeParams), ('planner.', PlannerParams), ('vehicle.',
 GOAL_STATUS = {'hold': 'reached', 'refused': 'refused', UNREACHABLE: 'unreachable'}
 
 
-class PlannerNode(Node):
+class PlannerNode(LifecycleNode):
+    """The planner as a managed node: it plans only while active.
+
+    Configuring loads the network; deactivating publishes a plan that holds the car where it is.
+    """
+
     def __init__(self, name: str, use_network: bool):
         super().__init__(name)
-        self.p, params, vehicle = declare_parameters(self, PARAMETERS)
-        self.core = NeuralDubinsPlanner(params, vehicle, use_network)
+        self.p, self._params, self._vehicle = declare_parameters(self, PARAMETERS)
+        self._use_network = use_network
+        self.core: Optional[NeuralDubinsPlanner] = None
+        self._active = False
         self._refused_goal: Optional[np.ndarray] = None
         self._reached_goal: Optional[np.ndarray] = None
         self.diagnostics = Diagnostics(self)
-        self.inputs = PlanningInputs(self, self.diagnostics, self.p.frame_id, vehicle.max_speed,
+        self.inputs = PlanningInputs(self, self.diagnostics, self.p.frame_id, self._vehicle.max_speed,
                                      self.p.odom_jump_tolerance)
         if np.all(np.isfinite(self.p.goal)):
             self.inputs.set_goal(np.array(self.p.goal, dtype=float), 'parameter goal')
@@ -74,12 +82,43 @@ class PlannerNode(Node):
         self.goal_status_pub = self.create_publisher(String, 'goal_status', LATCHED_QOS)
         self._goal_status = ''
         self.create_timer(1.0 / self.p.rate, self._step)
+        if self.p.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # --- the lifecycle ----------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.core = NeuralDubinsPlanner(self._params, self._vehicle, self._use_network)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.core.reset()
+        self._reached_goal = None
+        self._active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        if self.inputs.state is not None:
+            now = self.inputs.now()
+            pose = self.inputs.state[[0, 1, 3]]
+            self._publish(PlannerResult(Plan.hold(pose, now), pose, 'hold'), now)
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.core = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        return TransitionCallbackReturn.SUCCESS
 
     # --- the step ---------------------------------------------------------------------------
 
     def _step(self) -> None:
         state, goal = self.inputs.state, self.inputs.goal
-        if state is None or goal is None:
+        if not self._active or state is None or goal is None:
             return
         if self.inputs.jumped:
             # The episode (its scene frame, the path so far) belongs to where the car was.
