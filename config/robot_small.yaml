@@ -184,7 +184,8 @@ rda_planner:
 mpc_controller:
   ros__parameters:
     control_rate: 10.0                  # Hz; the OCP step dt should be 1 / control_rate
-    step_on_obstacles: true             # step as soon as a new obstacle set arrives (scan-synchronised); the timer steps only when none came for a period
+    step_on_obstacles: true             # step as soon as a new obstacle set arrives (scan-synchronised); the timer steps only when none came for obstacles_timeout
+    obstacles_timeout: 0.12             # s, with step_on_obstacles: the timer steps when no obstacle set came for this long (over one control period)
     odom_timeout: 0.3                   # s; older odometry -> brake
     command_latency: 0.02               # s; from the timer to the command taking effect (compute + transport); the state is predicted to then
     goal_tolerance: 0.05                 # m; within this of the last plan pose, hold still
@@ -243,7 +244,8 @@ mcap_recorder:
     flush_period: 0.5         # s between flushes: the most a crash or kill can lose
     fsync: false              # fsync on every flush too (survives power loss; costs disk I/O)
     discovery_period: 1.0     # s between looks for new topics and publishers
-    subscription_depth: 100   # history depth of each recording subscription
+    subscription_depth: 100   # history depth of each recording subscription (it must hold a drain period's messages)
+    drain_period: 0.1         # s between takes of what the subscriptions hold
 
 # cmd_vel -> AckermannDriveStamped on `drive`, for drivers that take that (where ackermann_msgs exists).
 ackermann_adapter:

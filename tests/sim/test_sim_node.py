@@ -39,6 +39,7 @@ class Commander:
     """Publishes cmd_vel at 20 Hz from a background timer of the probe node."""
 
     def __init__(self, graph):
+        self.node = graph.node
         self.pub = graph.publisher('cmd_vel', TwistStamped)
         self.speed, self.yaw_rate, self.active = 0.0, 0.0, True
         graph.node.create_timer(0.05, self._tick)
@@ -46,6 +47,7 @@ class Commander:
     def _tick(self):
         if self.active:
             msg = TwistStamped()
+            msg.header.stamp = self.node.get_clock().now().to_msg()     # the send time, as the contract says
             msg.twist.linear.x, msg.twist.angular.z = self.speed, self.yaw_rate
             self.pub.publish(msg)
 

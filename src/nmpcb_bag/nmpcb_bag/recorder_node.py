@@ -4,6 +4,10 @@ It records as `ros2 bag record -s mcap` would (see bag/writer.py for the layout)
 
 Subscribes raw (the CDR bytes go to disk undecoded) to the `topics` listed, or to every
 discovered topic that has a publisher, looking again every `discovery_period` for new ones.
+The recording subscriptions belong to a hidden intake node that no executor spins: every
+`drain_period` a timer takes what each of them holds, with each message's receive and send
+times, and writes the batch in the order received. A callback per message would cost an
+executor wake-up per message, which was nearly all of the recorder's CPU.
 Each subscription's QoS is adapted to the publishers it finds, as rosbag2 does: best-effort if
 any publisher is, transient-local only if all are. The chunk in progress is closed and
 metadata.yaml rewritten every `flush_period`, so a killed recorder loses at most that much.
@@ -51,7 +55,9 @@ class RecorderParams:
     flush_period: float = param(0.5, 's', 'time between flushes (the most a crash can lose)')
     fsync: bool = param(False, '', 'fsync on every flush too (survives power loss; costs disk I/O)')
     discovery_period: float = param(1.0, 's', 'time between looks for new topics and publishers')
-    subscription_depth: int = param(100, '', 'history depth of each recording subscription')
+    subscription_depth: int = param(100, '', 'history depth of each recording subscription (it must hold a '
+                                    "drain period's messages)")
+    drain_period: float = param(0.1, 's', 'time between takes of what the subscriptions hold')
 
 
 PARAMETERS = (('', RecorderParams),)
@@ -137,6 +143,10 @@ class RecorderNode(Node):
         # Wall-clock timers: with use_sim_time the node clock stands still until /clock
         # arrives, and flushing must not wait for it.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._intake = rclpy.create_node(f'_{self.get_name()}_intake', namespace=self.get_namespace(),
+                                         context=self.context, start_parameter_services=False,
+                                         enable_rosout=False)
+        self.create_timer(p.drain_period, self.drain, clock=steady)
         self.create_timer(p.discovery_period, self.discover, clock=steady)
         self.create_timer(p.flush_period, self.flush, clock=steady)
         self.discover()
@@ -206,9 +216,8 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {topic} ({type_name})')
 
     def _subscribe(self, topic: str, type_name: str, msg_class: type, qos: QoSProfile) -> None:
-        subscription = self.create_subscription(
-            msg_class, topic, lambda data, info, t=topic: self._record(t, data, info), qos,
-            raw=True)
+        # No executor spins the intake node, so the callback is never called: drain() takes.
+        subscription = self._intake.create_subscription(msg_class, topic, lambda _: None, qos, raw=True)
         self._recordings[topic] = _Recording(type_name, msg_class, qos, subscription)
 
     def _adapt(self, topic: str, offered: List[RecordedQos]) -> None:
@@ -225,7 +234,7 @@ class RecorderNode(Node):
                    and recording.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
         if not relaxed:
             return
-        self.destroy_subscription(recording.subscription)
+        self._intake.destroy_subscription(recording.subscription)
         self._subscribe(topic, recording.type_name, recording.msg_class, wanted)
         self.diagnostics.count('resubscriptions')
         self.get_logger().warning(f'{topic}: a new publisher offers weaker QoS; subscribed again '
@@ -233,16 +242,30 @@ class RecorderNode(Node):
                                   f'{wanted.durability.short_key}')
 
     # -- writing ----------------------------------------------------------------------------
-    def _record(self, topic: str, data: bytes, info: dict) -> None:
+    def drain(self) -> None:
+        """Write what every subscription holds, in the order it was received."""
         if self.failure:
             return
-        now = self.get_clock().now().nanoseconds
+        batch = []
+        for topic, recording in self._recordings.items():
+            sub = recording.subscription
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    data, info = taken
+                    batch.append((info['received_timestamp'], info['source_timestamp'], topic, data))
+        if not batch:
+            return
+        batch.sort(key=lambda message: message[0])
+        # The receive stamps are on the system clock; the bag's log times on the node's (sim
+        # time when use_sim_time is set), as rosbag2 records them.
+        offset = self.get_clock().now().nanoseconds - time.time_ns()
         try:
-            self.writer.write(topic, data, now, info.get('source_timestamp') or now)
+            for received, sent, topic, data in batch:
+                self.writer.write(topic, data, received + offset, sent or received)
         except BagWriteError as err:
             self._fail(err)
             return
-        self.diagnostics.count('messages_recorded')
+        self.diagnostics.count('messages_recorded', len(batch))
 
     def flush(self) -> None:
         if self.failure:
@@ -258,13 +281,14 @@ class RecorderNode(Node):
         self.failure = f'recording stopped: {err}'
         self.get_logger().error(f'{self.failure}; the bag is readable up to the last flush')
         for recording in self._recordings.values():
-            self.destroy_subscription(recording.subscription)
+            self._intake.destroy_subscription(recording.subscription)
         self._recordings.clear()
         self.writer.abandon()
         self.diagnostics.status(DiagnosticStatus.ERROR, self.failure)
         self.diagnostics.publish()
 
     def destroy_node(self) -> None:
+        self.drain()
         if self.failure is None:
             try:
                 self.writer.close()
@@ -273,9 +297,8 @@ class RecorderNode(Node):
             except BagWriteError as err:
                 final_word(self, f'closing the bag failed: {err}; it is readable up to '
                            f'the last flush')
+        self._intake.destroy_node()
         super().destroy_node()
-
-
 
 
 def record(node_kwargs: Optional[dict] = None) -> int:

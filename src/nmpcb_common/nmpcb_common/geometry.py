@@ -37,6 +37,14 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+def _edges_and_turns(v: np.ndarray):
+    """Edges v[i] -> v[i+1] (cyclic), their lengths, and the turn (cross product) at each next vertex."""
+    edges = np.concatenate((v[1:], v[:1])) - v
+    ex, ey = edges[:, 0], edges[:, 1]
+    turn = ex * np.concatenate((ey[1:], ey[:1])) - ey * np.concatenate((ex[1:], ex[:1]))
+    return edges, np.hypot(ex, ey), turn
+
+
 @dataclass(frozen=True)
 class ConvexPolygon:
     """A convex polygon given by its vertices in counter-clockwise order."""
@@ -47,31 +55,29 @@ class ConvexPolygon:
     edges: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        # Every consumer of an obstacle set builds tens of these per scan: few numpy calls
+        # (np.roll and einsum cost several times the arithmetic on such small arrays).
         v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
         if len(v) < 3:
             raise ValueError(f'a polygon needs at least 3 vertices, got {len(v)}')
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             raise ValueError('polygon vertices must be finite')
-        edges = np.roll(v, -1, axis=0) - v
-        lengths = np.hypot(edges[:, 0], edges[:, 1])
-        if np.any(lengths < 1e-9):
+        edges, lengths, turn = _edges_and_turns(v)
+        if lengths.min() < 1e-9:
             raise ValueError('polygon has a zero-length edge')
-        turn = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
-        if np.all(turn <= 0):
+        if turn.max() <= 0:
             v = v[::-1]
-            edges = np.roll(v, -1, axis=0) - v
-            lengths = np.hypot(edges[:, 0], edges[:, 1])
-            turn = -turn
-        if np.any(turn <= -1e-9 * lengths.max() ** 2) or not np.any(turn > 0):
+            edges, lengths, turn = _edges_and_turns(v)
+        if turn.min() <= -1e-9 * lengths.max() ** 2 or turn.max() <= 0:
             raise ValueError('polygon vertices are not convex and counter-clockwise')
         self._set(v, edges, lengths)
 
     def _set(self, v: np.ndarray, edges: np.ndarray, lengths: np.ndarray) -> None:
-        normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / lengths[:, None]
+        normals = np.column_stack((edges[:, 1], -edges[:, 0])) / lengths[:, None]
         object.__setattr__(self, 'vertices', v)
         object.__setattr__(self, 'edges', edges)
         object.__setattr__(self, 'A', normals)
-        object.__setattr__(self, 'b', np.einsum('ij,ij->i', normals, v))
+        object.__setattr__(self, 'b', (normals * v).sum(axis=1))
 
     @classmethod
     def from_points(cls, points: np.ndarray) -> 'ConvexPolygon':

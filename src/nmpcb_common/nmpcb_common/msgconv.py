@@ -20,6 +20,8 @@ from nmpcb_common.plan import Plan
 from nmpcb_common.scan import LaserScanData
 
 OBSTACLE_NAMESPACE = 'obstacles'
+# A LINE_STRIP that ends where it began is closed: its last point repeats the first [m].
+_CLOSED_TOLERANCE = 1e-8
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
@@ -65,8 +67,8 @@ def polygons_to_markers(polygons: Sequence[Tuple[int, object]], stamp: Time, fra
         m.pose.orientation.w = 1.0
         m.scale.x = line_width
         m.color.r, m.color.a = 1.0, 1.0
-        closed = np.vstack([polygon.vertices, polygon.vertices[:1]])
-        m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in closed]
+        vertices = np.asarray(polygon.vertices, dtype=float).tolist()
+        m.points = [Point(x=x, y=y) for x, y in vertices + vertices[:1]]
         markers.append(m)
     return MarkerArray(markers=markers)
 
@@ -85,8 +87,8 @@ def markers_to_polygons(msg: MarkerArray) -> Tuple[List[Tuple[int, ConvexPolygon
             continue
         if m.action != Marker.ADD or m.type not in (Marker.LINE_STRIP, Marker.LINE_LIST):
             continue
-        pts = np.array([[p.x, p.y] for p in m.points], dtype=float).reshape(-1, 2)
-        if len(pts) > 1 and np.allclose(pts[0], pts[-1]):
+        pts = np.array([(p.x, p.y) for p in m.points], dtype=float).reshape(-1, 2)
+        if len(pts) > 1 and abs(pts[0] - pts[-1]).max() <= _CLOSED_TOLERANCE:
             pts = pts[:-1]
         try:
             polygons.append((m.id, ConvexPolygon(pts)))

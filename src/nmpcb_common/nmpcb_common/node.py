@@ -26,6 +26,12 @@ from rclpy.signals import SignalHandlerOptions
 
 from nmpcb_common.params import field_default, field_info
 
+try:  # rclpy's C++ events executor (Jazzy 7.1 and later): a small fraction of the Python work
+    # per callback of the wait-set executor, which rebuilds its wait set on every wake-up.
+    from rclpy.experimental import EventsExecutor as NodeExecutor
+except ImportError:
+    NodeExecutor = SingleThreadedExecutor
+
 T = TypeVar('T')
 _STOP_POLL_S = 0.1
 # A node's shutdown ends within this, or the process exits hard [s].
@@ -178,7 +184,7 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
         # ~95 ms in the planner (180,000 objects with torch), a stall in the control chain.
         gc.collect()
         gc.freeze()
-        executor = SingleThreadedExecutor()
+        executor = NodeExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=_STOP_POLL_S)

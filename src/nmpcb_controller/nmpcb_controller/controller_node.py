@@ -44,7 +44,10 @@ class ControllerNodeParams:
     control_rate: float = param(10.0, 'Hz', 'control steps per second; the OCP step dt should be 1 / control_rate')
     step_on_obstacles: bool = param(True, '',
                                     'step as soon as a new obstacle set arrives (scan-synchronised, least latency); '
-                                    'the timer steps only when none came for a control period')
+                                    'the timer steps only when none came for obstacles_timeout')
+    obstacles_timeout: float = param(0.12, 's', 'with step_on_obstacles: the timer steps when no obstacle set came '
+                                     'for this long (a late or lost scan); over one control period, so that the '
+                                     'timer never takes the steps from the scans')
     odom_timeout: float = param(0.3, 's', 'odometry older than this: brake')
     command_latency: float = param(0.02, 's',
                                    'from the timer to the command taking effect (compute + transport); the state is '
@@ -58,9 +61,10 @@ class ControllerNodeParams:
 
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
-                and 0 <= self.command_latency < 1.0 / self.control_rate):
+                and 0 <= self.command_latency < 1.0 / self.control_rate
+                and self.obstacles_timeout > 1.0 / self.control_rate):
             raise ValueError('control_rate and odom_timeout must be positive, goal_tolerance >= 0, '
-                             'command_latency in [0, 1 / control_rate)')
+                             'command_latency in [0, 1 / control_rate), obstacles_timeout > 1 / control_rate')
 
 
 PARAMETERS = (('', ControllerNodeParams), ('', MpcParams), ('vehicle.', VehicleParams))
@@ -159,7 +163,9 @@ class ControllerNode(LifecycleNode):
             self._step()
 
     def _on_timer(self) -> None:
-        if not self.p.step_on_obstacles or self._now() - self._last_step >= _TIMER_STEP_FRACTION * self._period:
+        # A timer that stepped after one period would lock onto its own phase, the scans' sets
+        # arriving just after its steps and skipped: the latency of a whole period.
+        if not self.p.step_on_obstacles or self._now() - self._last_step >= self.p.obstacles_timeout:
             self._step()
 
     def _step(self) -> None:
@@ -232,11 +238,8 @@ class ControllerNode(LifecycleNode):
             d.status(DiagnosticStatus.OK, 'ok')
 
 
-# Without scans the timer keeps the control rate; slightly under one period so that timer
-# jitter does not add a check interval.
-_TIMER_STEP_FRACTION = 0.95
-# Four checks a period: with two, a late scan left gaps of up to 1.5 periods plus the step's own
-# time, 0.15-0.17 s at 10 Hz in the demo, and now and then past the driver's 0.2 s watchdog.
+# Four checks a period: a lost scan delays a step to obstacles_timeout plus at most a quarter
+# period (0.145 s at 10 Hz), inside the driver's 0.2 s watchdog.
 _TIMER_CHECKS_PER_PERIOD = 4
 
 

@@ -13,7 +13,13 @@ from sensor_msgs.msg import Imu, LaserScan
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from nmpcb_common.msgconv import polygons_to_markers, scan_to_msg, seconds_to_stamp, yaw_to_quaternion
+from nmpcb_common.msgconv import (
+    polygons_to_markers,
+    scan_to_msg,
+    seconds_to_stamp,
+    stamp_to_seconds,
+    yaw_to_quaternion,
+)
 from nmpcb_common.node import (
     LATCHED_QOS,
     LATEST_QOS,
@@ -143,14 +149,18 @@ class AckermannSim(Node):
     def _stamp(self):
         return seconds_to_stamp(self.epoch + self.sim.time)
 
-    def _on_cmd_vel(self, msg, info) -> None:
+    def _on_cmd_vel(self, msg) -> None:
         """Apply a command at the moment it was sent, as a driver with a core of its own would.
 
-        When this process was starved, physics first catches up to that moment: a command sent
-        on time never counts as late for the watchdog because the simulator ran late.
+        When this process was starved, physics first catches up to that moment (the stamp of a
+        TwistStamped, the contract's send time; an unstamped command counts as sent now): a
+        command sent on time never counts as late for the watchdog because the simulator ran late.
         """
-        self._advance_to(min(info['source_timestamp'] * 1e-9, self._wall_now()))
-        twist = msg.twist if isinstance(msg, TwistStamped) else msg
+        now = self._wall_now()
+        stamped = isinstance(msg, TwistStamped)
+        twist = msg.twist if stamped else msg
+        sent = stamp_to_seconds(msg.header.stamp) if stamped else 0.0
+        self._advance_to(min(sent, now) if sent > 0.0 else now)
         try:
             self.sim.command(twist.linear.x, twist.angular.z)
         except CommandRejected as err:
@@ -166,15 +176,21 @@ class AckermannSim(Node):
         if behind > 0:
             self.sim.step(behind)
 
-    def _on_physics(self) -> None:
-        # Commands already delivered come first, each at its own moment; then physics goes on
-        # towards the wall clock, by at most a catch-up step: after a stall of this process, the
-        # commands sent meanwhile may still be on their way.
+    def _catch_up(self) -> None:
+        """Bring physics towards the wall clock, the commands already delivered first.
+
+        Each command goes in at its own moment; then physics advances by at most a catch-up
+        step: after a stall of this process, the commands sent meanwhile may still be on their
+        way.
+        """
         sub = self._cmd_sub
         with sub.handle:
             while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                self._on_cmd_vel(*taken)
+                self._on_cmd_vel(taken[0])
         self._advance_to(min(self._wall_now(), self._wall_start + self.sim.time + self.p.catch_up_step))
+
+    def _on_physics(self) -> None:
+        self._catch_up()
         self._publish_odom()
         if self.sim.outcome != self._last_outcome:
             self._publish_status()
@@ -194,6 +210,8 @@ class AckermannSim(Node):
             self._publish_odom_tf(msg)
 
     def _on_scan(self) -> None:
+        # A scan of the car where it is now, stamped now: not up to an odom period old.
+        self._catch_up()
         scan = self.lidar.scan_data(self.sim.state[[0, 1, 3]], self.sim.scenario.obstacles, self.epoch + self.sim.time)
         self.scan_pub.publish(scan_to_msg(scan, 1.0 / self.lidar.params.rate))
 
