@@ -271,3 +271,19 @@ ackermann_adapter:
     command_timeout: 0.2          # s without a fresh cmd_vel -> zero speed, steering held (watchdog)
     publish_rate: 50.0            # Hz, drive is republished so the driver always holds a fresh command
     frame_id: base_link           # header.frame_id of drive
+
+# The live view (nmpcb demo/robot/replay --view): the graph's topics over the Foxglove WebSocket
+# protocol, layout docs/foxglove/nmpcb.json. Loopback only: from another machine, an SSH tunnel.
+live_view:
+  ros__parameters:
+    host: 127.0.0.1           # address the server binds to; 127.0.0.1 = this machine only (0.0.0.0 serves the car's topics to every network it is on)
+    port: 8765                # TCP port; in Foxglove: Open connection, Foxglove WebSocket, ws://localhost:8765; 0 = any free
+    topics: ''                # topics to serve, e.g. 'scan odom plan'; '' = every topic found
+    exclude: ''               # regular expression; matching topic names are not served
+    discovery_period: 1.0     # s between looks for new topics and for what the clients subscribe to
+    drain_period: 0.05        # s between takes of what the subscriptions hold (only while a client watches)
+    subscription_depth: 10    # history depth of each subscription (it must hold a drain period's messages)
+    laser_frame: laser        # frame_id of the scans (for the transforms the view makes where there is no tf)
+    mount_x: 0.2              # m, laser position in base_link (as scan_to_polygons')
+    mount_y: 0.0              # m, laser position in base_link
+    mount_yaw: 0.0            # rad, laser heading in base_link

@@ -14,7 +14,7 @@ RUN pip install --no-cache-dir --break-system-packages \
         --index-url https://download.pytorch.org/whl/cpu torch==2.13.0 \
  && pip install --no-cache-dir --break-system-packages --ignore-installed \
         numpy==2.4.6 casadi==3.8.2 matplotlib==3.11.2 \
-        mcap==1.6.0 mcap-ros2-support==0.6.0
+        mcap==1.6.0 mcap-ros2-support==0.6.0 foxglove-sdk==0.30.3
 
 WORKDIR /ws
 COPY config/ config/

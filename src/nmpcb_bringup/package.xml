@@ -17,6 +17,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- foxglove-sdk (live_view's WebSocket server) comes from pip: requirements.txt -->
   <!-- nmpcb_sim (sim.launch.py, nmpcb demo) and nmpcb_evaluation (nmpcb bench, dataset) are
        used when installed; the robot needs neither. -->
 

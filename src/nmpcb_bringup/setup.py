@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'nmpcb = nmpcb_bringup.cli:main',
+            'live_view = nmpcb_bringup.live_view_node:main',
         ],
     },
 )

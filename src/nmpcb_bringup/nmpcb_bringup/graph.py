@@ -17,6 +17,7 @@ PERCEPTION = 'scan_to_polygons'
 CONTROLLER = 'mpc_controller'
 RECORDER = 'mcap_recorder'
 ADAPTER = 'ackermann_adapter'
+LIVE_VIEW = 'live_view'
 
 # Node name -> the module it runs. Every node's console script is named as the node, in the
 # package the module's first part names (the launch files rely on it).
@@ -26,11 +27,14 @@ MODULES = {
     CONTROLLER: 'nmpcb_controller.controller_node',
     RECORDER: 'nmpcb_bag.recorder_node',
     ADAPTER: 'nmpcb_controller.ackermann_adapter_node',
+    LIVE_VIEW: 'nmpcb_bringup.live_view_node',
 }
 # The recorder buffers (subscription depth) and is not on the way to a command: when the cores
 # are busy it waits, not the controller. nice 10 gives it about a tenth of a nice-0 process's
 # CPU share under contention and all of an idle core.
 RECORDER_NICENESS = 10
+# The live view too: what a viewer sees may lag; the commands must not.
+LIVE_VIEW_NICENESS = 10
 
 # Planner choice -> (node name, module).
 PLANNERS = {
@@ -72,6 +76,8 @@ class GraphChoice:
     profile: Optional[Path] = None
     # cmd_vel -> `drive` (AckermannDriveStamped) through ackermann_adapter, for such drivers.
     ackermann_adapter: bool = False
+    # The graph's topics over the Foxglove WebSocket protocol (live_view).
+    view: bool = False
 
 
 def build_graph(choice: GraphChoice, with_sim: bool) -> List[NodeSpec]:
@@ -99,6 +105,8 @@ def build_graph(choice: GraphChoice, with_sim: bool) -> List[NodeSpec]:
     if choice.record_dir is not None:
         specs.append(NodeSpec(RECORDER, MODULES[RECORDER], choice.config, {'output': str(choice.record_dir)},
                               niceness=RECORDER_NICENESS))
+    if choice.view:
+        specs.append(NodeSpec(LIVE_VIEW, MODULES[LIVE_VIEW], choice.config, niceness=LIVE_VIEW_NICENESS))
     missing = sorted(s.name for s in specs if not available(s.module))
     if missing:
         raise NotInstalled(f'nmpcb: not installed in this workspace: {", ".join(missing)} '
