@@ -47,6 +47,8 @@ def declare_arguments(with_sim: bool) -> List[DeclareLaunchArgument]:
                               description='record an MCAP bag with mcap_recorder'),
         DeclareLaunchArgument('record_output', default_value='',
                               description='bag folder; empty = rosbag2_<date>-<time> in the current directory'),
+        DeclareLaunchArgument('view', default_value='false', choices=FLAGS,
+                              description='serve the topics to Foxglove with live_view (ws://127.0.0.1:8765)'),
     ]
     args += [DeclareLaunchArgument(arg, default_value=topic, description=f'the driver\'s name for `{topic}`')
              for arg, topic in DRIVER_TOPICS.items()]
@@ -106,7 +108,7 @@ def graph_nodes(context, with_sim: bool) -> List[Node]:
     choice = graph.GraphChoice(config=config, planner=arg['planner'], controller=arg['controller'],
                                perception=not (with_sim and arg['ground_truth'] == 'true'),
                                record_dir=record_dir, sim_parameters=sim_parameters, ackermann_adapter=adapter,
-                               profile=profile)
+                               profile=profile, view=arg['view'] == 'true')
     specs = graph.build_graph(choice, with_sim)
 
     namespace = arg['namespace']

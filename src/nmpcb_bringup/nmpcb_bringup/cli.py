@@ -9,6 +9,8 @@ import os
 import sys
 from pathlib import Path
 
+VIEW_HELP = 'serve the topics to Foxglove (live_view: ws://127.0.0.1:8765, layout docs/foxglove/nmpcb.json)'
+
 BENCHES = {
     'sim': 'nmpcb_evaluation.bench.sim',
     'controller': 'nmpcb_evaluation.bench.controller',
@@ -59,7 +61,20 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     except BagError as err:
         print(f'nmpcb replay: {err}', file=sys.stderr)
         return 2
-    return replay_main([], kwargs)
+    if not args.view:
+        return replay_main([], kwargs)
+    # The live view in a process of its own beside the replay, as in `nmpcb demo --view`.
+    from nmpcb_bringup.graph import LIVE_VIEW, MODULES
+    from nmpcb_bringup.launcher import NodeSpec, ProcessGroup
+    from nmpcb_common.config import config_path
+    try:
+        config = config_path(args.config)
+    except FileNotFoundError as err:
+        print(f'nmpcb replay: {err}', file=sys.stderr)
+        return 2
+    with ProcessGroup() as group:
+        group.start(NodeSpec(LIVE_VIEW, MODULES[LIVE_VIEW], config))
+        return replay_main([], kwargs)
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -156,6 +171,8 @@ def _graph_arguments(parser: argparse.ArgumentParser, config: str) -> None:
     parser.add_argument('--out', help='output folder (default: runs/<date>)')
     parser.add_argument('--no-record', action='store_true', help='do not record an MCAP bag')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--view', action='store_true',
+                        help=VIEW_HELP)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -203,6 +220,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='publish topic FROM as TO')
     replay.add_argument('--loop', action='store_true')
     replay.add_argument('--clock', action='store_true', help='publish the bag time on /clock')
+    replay.add_argument('--view', action='store_true',
+                        help=VIEW_HELP)
+    replay.add_argument('--config', default='sim_paper',
+                        help="with --view: the config of live_view's port and the car whose footprint it draws")
     replay.set_defaults(func=_cmd_replay)
 
     check = sub.add_parser('check', help='check a recorded run offline (exit code 1 when a check fails)')
@@ -245,8 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help='controller, tables, graph: scenarios of each kind (default 20, 50, 50); '
                             'stops: start/stop cycles (default 50)')
     bench.add_argument('--families', nargs='+', metavar='FAMILY',
-                       help='tables, graph: scenario families (square line line_large dense gap trap reverse_start; '
-                            'default: tables square line, graph all)')
+                       help='tables, graph: scenario families (square line line_large dense gap trap reverse_start, '
+                            'with walkers: crossing square_dynamic; default: tables square line, graph all static)')
     bench.add_argument('--cores', type=_cores, metavar='LIST',
                        help='graph: pin every node to these cores, e.g. 0 or 0,1')
     bench.add_argument('--profile', help="tables, graph: the simulator's perturbations laid over the config "

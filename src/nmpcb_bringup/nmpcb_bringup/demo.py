@@ -318,7 +318,7 @@ def run_graph(args, with_sim: bool) -> int:
                          perception=not args.ground_truth,
                          record_dir=None if args.no_record else out / 'bag',
                          sim_parameters={'seed': args.seed}, ackermann_adapter=args.ackermann_adapter,
-                         profile=profile)
+                         profile=profile, view=args.view)
     try:
         summary = run_scenario(GraphRun(choice, scenario, out, scenario_ref=scenario_ref))
     except NotInstalled as err:
