@@ -146,6 +146,11 @@ class ConvexPolygon:
     def as_polygon(self, sides: int = 0) -> 'ConvexPolygon':
         return self
 
+    def translated(self, offset: np.ndarray) -> 'ConvexPolygon':
+        """Return the polygon moved by `offset` (2,); its checks and halfspaces carry over."""
+        offset = np.asarray(offset, dtype=float)
+        return ConvexPolygon._of_checked(self.vertices + offset, self.edges, self.A, self.b + self.A @ offset)
+
 
 def convex_polygons(flat: np.ndarray, sizes: np.ndarray) -> List[Optional[ConvexPolygon]]:
     """Return the ConvexPolygon of each run of vertices, or None where ConvexPolygon would refuse it.
@@ -220,6 +225,10 @@ class Circle:
         angles = np.arange(sides) * 2 * np.pi / sides
         r = self.radius / np.cos(np.pi / sides)
         return ConvexPolygon(self.center + r * np.column_stack([np.cos(angles), np.sin(angles)]))
+
+    def translated(self, offset: np.ndarray) -> 'Circle':
+        """Return the circle moved by `offset` (2,)."""
+        return Circle(self.center + offset, self.radius)
 
 
 Obstacle = Union[ConvexPolygon, Circle]

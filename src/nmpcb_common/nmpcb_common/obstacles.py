@@ -156,3 +156,32 @@ class RectangleClearance:
         vertices = self._packed.padded_vertices(near)
         to_vertices = _box_distance(vertices.reshape(-1, 2), centre, heading, half).reshape(len(near), -1).min(axis=1)
         return min(nearest, float(np.minimum(to_corners, to_vertices).min()))
+
+
+class MovingRectangleClearance:
+    """Least distance from a rectangle to obstacles that translate (walkers, nmpcb_common.moving).
+
+    Each obstacle is given where it starts and asked about with its displacement: the distance
+    from the rectangle to an obstacle moved by d is the distance from the rectangle moved by -d
+    to the obstacle, so nothing is rebuilt as they move. Circles go in one vectorised pass; each
+    polygon has a RectangleClearance of its own (walkers are few).
+    """
+
+    def __init__(self, shapes: Sequence):
+        self._circles = np.array([i for i, s in enumerate(shapes) if isinstance(s, Circle)], dtype=int)
+        self._circle_centres = np.array([shapes[i].center for i in self._circles]).reshape(-1, 2)
+        self._circle_radii = np.array([shapes[i].radius for i in self._circles])
+        self._polygons = [(i, RectangleClearance([s])) for i, s in enumerate(shapes) if not isinstance(s, Circle)]
+
+    def __call__(self, centre, yaw: float, length: float, width: float, offsets: np.ndarray) -> float:
+        """Distance from the rectangle to the nearest obstacle, each moved by its row of `offsets` (K, 2)."""
+        centre = np.asarray(centre, dtype=float)
+        nearest = np.inf
+        if len(self._circles):
+            heading = np.array([np.cos(yaw), np.sin(yaw)])
+            half = np.array([length / 2, width / 2])
+            gaps = _box_distance(self._circle_centres + offsets[self._circles], centre, heading, half)
+            nearest = max(0.0, float((gaps - self._circle_radii).min()))
+        for i, clearance in self._polygons:
+            nearest = min(nearest, clearance(centre - offsets[i], yaw, length, width))
+        return nearest

@@ -1,0 +1,98 @@
+"""Obstacles that move (walkers): a shape carried at a constant velocity or along a path.
+
+A moving obstacle only translates: its shape, given where it starts, is displaced by its
+`offset(t)`. Its clock `t` is the run's (the simulator's `run_time`: seconds since the first
+command that told the car to move), so a walker waits for the car however long the stack takes
+to start, and meets it where its scenario timed it to; before its `delay` has passed it stands
+where it starts.
+
+Two motions:
+
+- `velocity` (vx, vy): straight on for ever, from its start once the delay has passed.
+- `path` with a `speed`: the shape's reference point (a circle's centre, the mean of a
+  polygon's vertices) walks from where it starts through the path's points in order, at the
+  speed; at the end it `stop`s there, `loop`s (straight back to where it started, and round
+  again) or walks the path in `reverse` back to its start and again (ping-pong).
+
+Pure numpy; no ROS.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from nmpcb_common.geometry import Obstacle
+
+# What a walker does at its path's end.
+AT_END = ('stop', 'loop', 'reverse')
+
+
+@dataclass(frozen=True)
+class MovingObstacle:
+    """A shape (where it starts) and its motion: `velocity`, or `path` with `speed` and `at_end`."""
+
+    shape: Obstacle
+    velocity: Optional[np.ndarray] = None
+    path: Optional[np.ndarray] = None
+    speed: float = 0.0
+    at_end: str = 'stop'
+    delay: float = 0.0
+    # The route the reference point walks (start, path points, and the way back for a loop)
+    # and the distance along it at each of its points.
+    _route: np.ndarray = field(init=False, repr=False, compare=False)
+    _along: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        if (self.velocity is None) == (self.path is None):
+            raise ValueError('a moving obstacle needs either a velocity or a path')
+        if not (np.isfinite(self.delay) and self.delay >= 0):
+            raise ValueError(f'delay must be a finite number >= 0, got {self.delay!r}')
+        if self.velocity is not None:
+            velocity = np.asarray(self.velocity, dtype=float).reshape(2)
+            if not np.isfinite(velocity).all():
+                raise ValueError('velocity must be finite')
+            object.__setattr__(self, 'velocity', velocity)
+            return
+        if self.at_end not in AT_END:
+            raise ValueError(f'at_end must be one of {", ".join(AT_END)}, got {self.at_end!r}')
+        if not (np.isfinite(self.speed) and self.speed > 0):
+            raise ValueError(f'a path needs a positive speed, got {self.speed!r}')
+        path = np.asarray(self.path, dtype=float).reshape(-1, 2)
+        if not len(path) or not np.isfinite(path).all():
+            raise ValueError('a path needs at least one finite [x, y] point')
+        object.__setattr__(self, 'path', path)
+        route = np.vstack([self.reference, path] + ([self.reference] if self.at_end == 'loop' else []))
+        legs = np.hypot(*np.diff(route, axis=0).T)
+        if legs.sum() <= 0:
+            raise ValueError('a path must lead away from where the obstacle starts')
+        object.__setattr__(self, '_route', route)
+        object.__setattr__(self, '_along', np.concatenate([[0.0], np.cumsum(legs)]))
+
+    @property
+    def reference(self) -> np.ndarray:
+        """Return the point of the shape that walks the path: a circle's centre, a polygon's vertex mean."""
+        return self.shape.centroid
+
+    def offset(self, t: float) -> np.ndarray:
+        """Return the displacement (2,) of the shape at time `t` from where it starts."""
+        moving = max(0.0, t - self.delay)
+        if self.velocity is not None:
+            return self.velocity * moving
+        length = self._along[-1]
+        walked = self.speed * moving
+        if self.at_end == 'stop':
+            walked = min(walked, length)
+        elif self.at_end == 'loop':
+            walked %= length
+        else:
+            walked %= 2 * length
+            walked = 2 * length - walked if walked > length else walked
+        point = np.array([np.interp(walked, self._along, self._route[:, 0]),
+                          np.interp(walked, self._along, self._route[:, 1])])
+        return point - self._route[0]
+
+    def at(self, t: float) -> Obstacle:
+        """Return the shape where it is at time `t`."""
+        return self.shape.translated(self.offset(t))
