@@ -35,6 +35,7 @@ ackermann_sim:
     sim.max_steer_rate: 4.0       # rad/s, hobby servos are fast
     sim.speed_tolerance: 0.05     # m/s, commands beyond the speed limits by more than this are rejected
     sim.standstill_speed: 0.01     # m/s, slower and commanded to stand: the watchdog brakes nothing, counts no stop
+    sim.stopped_contact_speed: 0.05  # m/s, a walker touching the car slower than this walked into it: struck_while_stopped
     lidar.beams: 720              # beams per scan
     lidar.fov: 6.283185307179586  # rad, field of view, centred on the laser x axis
     lidar.range_min: 0.06         # m, nearest return; nearer is -Inf (REP-117)

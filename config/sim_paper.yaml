@@ -35,6 +35,7 @@ ackermann_sim:
     sim.max_steer_rate: 1.5       # rad/s, steering actuator rate
     sim.speed_tolerance: 0.05     # m/s, commands beyond the speed limits by more are rejected
     sim.standstill_speed: 0.01     # m/s, slower and commanded to stand: the watchdog brakes nothing, counts no stop
+    sim.stopped_contact_speed: 0.05  # m/s, a walker touching the car slower than this walked into it: struck_while_stopped
     lidar.beams: 360              # beams per scan
     lidar.fov: 6.283185307179586  # rad, 360 deg
     lidar.range_min: 0.1          # m

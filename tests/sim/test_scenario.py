@@ -6,6 +6,7 @@ from nmpcb_common.scenario import ScenarioError
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_sim.generators import (
     FAMILIES,
+    STATIC_FAMILIES,
     GeneratorParams,
     generate_dense,
     generate_gap,
@@ -101,7 +102,8 @@ def _gap_between(a, b) -> float:
     return polygon_distance(polygon, other)
 
 
-@pytest.mark.parametrize('family', sorted(FAMILIES))
+# The families with walkers: tests/sim/test_walkers.py (their static worlds are the line's and the square's).
+@pytest.mark.parametrize('family', sorted(STATIC_FAMILIES))
 def test_every_family_is_seeded_reproducible_and_solvable(family):
     generate = FAMILIES[family]
     for seed in range(8):

@@ -32,7 +32,7 @@ from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS
 from nmpcb_common.scenario import Scenario, ScenarioError
 from nmpcb_sim.generators import FAMILIES, load_scenario, make_scenario
 
-END_STATES = {'goal_reached', 'collision', 'timeout', 'out_of_bounds', 'goal_unreachable'}
+END_STATES = {'goal_reached', 'collision', 'timeout', 'out_of_bounds', 'goal_unreachable', 'struck_while_stopped'}
 STARTUP_ALLOWANCE_S = 30.0
 # The control period CPU time is counted in (the controller's 10 Hz).
 CONTROL_PERIOD_S = 0.1

@@ -3,8 +3,9 @@
 Each control step: the planner (`planner.plan(state, goal, obstacles, t)`, see Planner) gives a
 time-parametrised reference (every `replan_every` steps), the controller gets the sim's
 odometry (the true state, unless a perturbation makes it drift) and the scenario's true
-obstacles (as in the paper's simulation) or, with a `SimulatedPerception`, the polygons the
-perception core makes of a simulated scan, and its (speed, yaw rate) goes through
+obstacles (as in the paper's simulation; its walkers where they are at that moment, with no
+prediction of their motion) or, with a `SimulatedPerception`, the polygons the perception core
+makes of a simulated scan, and its (speed, yaw rate) goes through
 `Simulator.command`, exactly what cmd_vel would carry. `perturbation` makes the car and its
 LiDAR less kind, as the same parameters do in the graph's simulator (nmpcb_sim.perturbations).
 
@@ -62,7 +63,7 @@ class SimulatedPerception:
     def __call__(self, sim: Simulator) -> Tuple[list, list]:
         x, y, _, theta = sim.odometry
         self.core.add_odometry(sim.time, x, y, theta)
-        scan = self.lidar.scan_data(sim.state[[0, 1, 3]], sim.scenario.obstacles, sim.time)
+        scan = self.lidar.scan_data(sim.state[[0, 1, 3]], sim.obstacles, sim.time)
         result = self.core.process(scan)
         return [o.polygon for o in result.obstacles], [o.id for o in result.obstacles]
 
@@ -82,6 +83,7 @@ class RunRecord:
     unconverged: int = 0                                       # used solves that were feasible, not converged
     rejected_commands: int = 0
     min_clearance: float = float('inf')                        # true footprint, metres
+    min_moving_clearance: Optional[float] = None               # to the walkers alone; None without any
     trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
@@ -128,7 +130,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
                 break
             continue
         now = sim.time
-        obstacles, ids = perception(sim) if perception else (scenario.obstacles, None)
+        obstacles, ids = perception(sim) if perception else (sim.obstacles, None)
         if plan is None or step % replan_every == 0:
             start = time.perf_counter()
             planned = planner.plan(sim.odometry, scenario.goal, obstacles, now)
@@ -161,6 +163,8 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     record.outcome = sim.outcome.value
     record.time = sim.time
     record.min_clearance = float(sim.min_clearance)
+    if scenario.moving_obstacles:
+        record.min_moving_clearance = float(sim.min_moving_clearance)
     record.fallbacks = dict(Counter(controller.fallbacks) - fallbacks_before)
     record.unconverged = controller.accepted_unconverged - unconverged_before
     record.trajectory = np.array(trajectory)

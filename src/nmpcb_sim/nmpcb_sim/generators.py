@@ -1,16 +1,19 @@
 """The simulator's worlds: embedded scenarios by name, scenario files, and seeded generators.
 
-The generators are of the paper's square and of our line (the format: nmpcb_common.scenario).
+The generators are of the paper's square and of our line (the format: nmpcb_common.scenario),
+the harder static families, and those with walkers (moving obstacles): crossing, square_dynamic.
 """
 from __future__ import annotations
 
 import importlib.resources
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
-from nmpcb_common.geometry import Circle, ConvexPolygon, Obstacle, wrap_angle
+from nmpcb_common.geometry import Circle, ConvexPolygon, Obstacle, clearance, wrap_angle
+from nmpcb_common.moving import MovingObstacle
 from nmpcb_common.params import param
 from nmpcb_common.scenario import Scenario, ScenarioError, parse_scenario, read_scenario
 from nmpcb_common.search import SearchParams, grid_path
@@ -58,6 +61,22 @@ class GeneratorParams:
     footprint_width: float = param(1.6, 'm', "the car's width (not scaled)")
     margin: float = param(0.3, 'm', "the controller's clearance margin (not scaled)")
     search_resolution: float = param(0.5, 'm', 'cell size of the solvability search')
+    car_speed: float = param(3.0, 'm/s', "crossing, square_dynamic: the car's nominal speed (the planner's "
+                             'reference speed, not scaled): walkers are timed to meet a car driving it')
+    crossing_min_walkers: int = param(1, '', 'crossing: fewest walkers')
+    crossing_max_walkers: int = param(4, '', 'crossing: most walkers')
+    dynamic_min_walkers: int = param(1, '', 'square_dynamic: fewest walkers')
+    dynamic_max_walkers: int = param(3, '', 'square_dynamic: most walkers')
+    walker_min_speed: float = param(0.5, 'm/s', 'walkers: slowest (scaled as the lengths are)')
+    walker_max_speed: float = param(1.5, 'm/s', 'walkers: fastest (scaled as the lengths are)')
+    walker_min_radius: float = param(0.3, 'm', 'walkers: smallest radius')
+    walker_max_radius: float = param(0.6, 'm', 'walkers: largest radius')
+    walker_polygon_fraction: float = param(0.25, '', 'walkers: share of polygons (carts; the rest are circles)')
+    walker_min_offset: float = param(3.0, 'm', "walkers: least way walked from the start to the car's way, and "
+                                     'beyond it to where a path ends')
+    walker_max_offset: float = param(10.0, 'm', 'walkers: ... and the most')
+    walker_max_skew: float = param(0.5, 'rad', "walkers: most angle between a walker's heading and square across "
+                                   "the car's way")
 
 
 def _random_obstacle(rng: np.random.Generator, centre: np.ndarray, radius: float,
@@ -306,10 +325,111 @@ def generate_reverse_start(seed: int, params: GeneratorParams = GeneratorParams(
     return _first_solvable('reverse_start', seed, params, attempt)
 
 
-# Every scenario family by name: the paper's square, our line, and the harder ones.
+# --- the families with walkers ---------------------------------------------------------
+# Each walker crosses the straight way from start to goal once on its way (a path walker that
+# turns back crosses it again), timed so that its reference point is on the way just when a
+# car driving `car_speed` from the start gets there. Walkers do not see the static obstacles
+# (they may walk through them) but never start or end on one, nor come near the start or goal.
+
+# The random stream of the walkers, apart from the static world's: square_dynamic's obstacles
+# are the square's of the same seed.
+WALKER_STREAM = 1
+# Walker draws per walker before an attempt gives up.
+WALKER_DRAWS = 20
+
+
+def _distance_to_course(point: np.ndarray, start: np.ndarray, end: np.ndarray, endless: bool) -> float:
+    """Distance from a point to the segment start-end, or with `endless` to the ray from start through end."""
+    course = end - start
+    along = float((point - start) @ course / (course @ course))
+    along = max(along, 0.0) if endless else min(max(along, 0.0), 1.0)
+    return float(np.hypot(*(point - start - along * course)))
+
+
+def _walker(rng, params: GeneratorParams, crossing: np.ndarray, way: np.ndarray, arrival: float,
+            scenario: Scenario) -> Optional[MovingObstacle]:
+    """Draw a walker that is at `crossing` on the car's way (unit direction `way`) `arrival` s into the run.
+
+    It stands off the way at the start, walks at a constant velocity (on for ever) or along a
+    path to beyond the way (there it stops, or turns back and forth); None when the draw comes
+    near the start, the goal or a static obstacle.
+    """
+    s = params.scale
+    radius = rng.uniform(params.walker_min_radius, params.walker_max_radius) * s
+    speed = rng.uniform(params.walker_min_speed, params.walker_max_speed) * s
+    skew = rng.uniform(-params.walker_max_skew, params.walker_max_skew) + (np.pi if rng.random() < 0.5 else 0.0)
+    across = np.array([-way[1], way[0]])
+    c, sn = np.cos(skew), np.sin(skew)
+    heading = np.array([c * across[0] - sn * across[1], sn * across[0] + c * across[1]])
+    approach = rng.uniform(params.walker_min_offset, params.walker_max_offset) * s
+    delay = arrival - approach / speed
+    if delay < 0:       # too far to get there in time: it starts nearer, at once
+        approach, delay = speed * arrival, 0.0
+    beyond = rng.uniform(params.walker_min_offset, params.walker_max_offset) * s
+    start, end = crossing - approach * heading, crossing + beyond * heading
+    kind = ('velocity', 'stop', 'reverse')[int(rng.integers(3))]
+    shape = _random_obstacle(rng, start, radius, params.walker_polygon_fraction)
+    shape = shape.translated(start - shape.centroid)       # its reference point walks through the crossing
+    beside_way = params.footprint_width / 2 + params.margin + radius
+    if min(approach, beyond) * abs(c) < beside_way:        # it must stand and stop off the way
+        return None
+    keep_off = params.endpoint_clearance * s + radius
+    if min(_distance_to_course(p, start, end, kind == 'velocity') for p in (scenario.start[:2],
+                                                                           scenario.goal[:2])) < keep_off:
+        return None
+    stands = [shape] if kind == 'velocity' else [shape, shape.translated(end - start)]
+    if any(clearance(o.as_polygon(12), scenario.obstacles) < params.margin for o in stands):
+        return None
+    if kind == 'velocity':
+        return MovingObstacle(shape, velocity=speed * heading, delay=delay)
+    return MovingObstacle(shape, path=end[None], speed=speed, at_end=kind, delay=delay)
+
+
+def _with_walkers(name: str, seed: int, params: GeneratorParams, scenario: Scenario, fewest: int,
+                  most: int) -> Scenario:
+    """Return the scenario with `fewest`-`most` walkers crossing its way, spread along it, from the seed."""
+    way = scenario.goal[:2] - scenario.start[:2]
+    length = float(np.hypot(*way))
+    way = way / length
+    for attempt in range(SOLVE_ATTEMPTS):
+        rng = np.random.default_rng([seed, WALKER_STREAM, attempt])
+        count = int(rng.integers(fewest, most + 1))
+        walkers = []
+        for k in range(count):
+            # One stratum of the middle of the way each, so that they cross apart.
+            along = length * (0.3 + 0.5 * (k + rng.uniform(0.2, 0.8)) / count)
+            crossing = scenario.start[:2] + along * way
+            walker = next((w for w in (_walker(rng, params, crossing, way, along / params.car_speed, scenario)
+                                       for _ in range(WALKER_DRAWS)) if w is not None), None)
+            if walker is None:
+                break
+            walkers.append(walker)
+        if len(walkers) == count:
+            return replace(scenario, name=f'{name}_{seed}', moving_obstacles=walkers)
+    raise RuntimeError(f'{name}: no walkers placed for seed {seed} in {SOLVE_ATTEMPTS} attempts')
+
+
+def generate_crossing(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the 40 m line with no static obstacles and 1-4 walkers crossing the car's way."""
+    s = params.scale
+    world = _line_world(params, 'crossing', [0.0, 0.0, 0.0], [40.0 * s, 0.0, 0.0], [])
+    return _with_walkers('crossing', seed, params, world, params.crossing_min_walkers, params.crossing_max_walkers)
+
+
+def generate_square_dynamic(seed: int, params: GeneratorParams = GeneratorParams()) -> Scenario:
+    """Generate the square of the same seed (its obstacles, start and goal) with 1-3 walkers crossing its diagonal."""
+    return _with_walkers('square_dynamic', seed, params, generate_square(seed, params), params.dynamic_min_walkers,
+                         params.dynamic_max_walkers)
+
+
+# Every scenario family by name: the paper's square, our line, the harder ones, those with walkers.
 FAMILIES = {'square': generate_square, 'line': generate_line, 'line_large': generate_line_large,
             'dense': generate_dense, 'gap': generate_gap, 'trap': generate_trap,
-            'reverse_start': generate_reverse_start}
+            'reverse_start': generate_reverse_start, 'crossing': generate_crossing,
+            'square_dynamic': generate_square_dynamic}
+# The families without walkers: what the soak and `bench graph` drive by default (the stack does
+# not predict motion yet).
+STATIC_FAMILIES = tuple(name for name in FAMILIES if name not in ('crossing', 'square_dynamic'))
 
 
 def make_scenario(spec: str, seed: int = 0, params: GeneratorParams = GeneratorParams()) -> Scenario:

@@ -2,7 +2,8 @@
 
 `odom` is what the car's odometry measures (it drifts from the truth under the perturbations of
 nmpcb_sim.perturbations); `sim/ground_truth_odom` is where the car truly is, for recording and
-offline checks.
+offline checks. The static obstacles go to `sim/ground_truth` once per scenario; the moving ones
+(walkers) to `sim/ground_truth_moving` with each scan, where they are at the scan's time.
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ from nmpcb_common.vehicle import CommandRejected, VehicleParams
 from nmpcb_sim.generators import load_scenario
 from nmpcb_sim.lidar import Lidar, LidarParams
 from nmpcb_sim.perturbations import PerturbationParams
-from nmpcb_sim.world import Outcome, SimParams, Simulator
+from nmpcb_sim.world import CONTACT_OR_OUT, Outcome, SimParams, Simulator
 
 try:  # tf2_msgs is part of a full ROS install, not of the PyPI wheels
     from geometry_msgs.msg import TransformStamped
@@ -113,9 +114,10 @@ class AckermannSim(Node):
             self.clock_pub = self.create_publisher(Clock, 'clock', 1)
             self.create_timer(1.0 / self.p.clock_rate, self._on_clock)
         # The true obstacles go to sim/ground_truth once per scenario, latched (for recording
-        # and offline checks); onto `obstacles` only when asked, at the rate of a perception
-        # they stand in for.
+        # and offline checks), the moving ones with each scan (they are where the scan saw
+        # them); onto `obstacles` only when asked, at the rate of a perception they stand in for.
         self.ground_truth_pub = self.create_publisher(MarkerArray, 'sim/ground_truth', LATCHED_QOS)
+        self.moving_truth_pub = self.create_publisher(MarkerArray, 'sim/ground_truth_moving', RELIABLE_QOS)
         self.obstacles_pub = None
         if self.p.publish_ground_truth_obstacles:
             self.obstacles_pub = self.create_publisher(MarkerArray, 'obstacles', LATEST_QOS)
@@ -135,14 +137,17 @@ class AckermannSim(Node):
         self.sim = Simulator(scenario, self.vehicle, self.sim_params, self.perturbation)
         self._last_outcome = None
         self._ground_truth = [(i, o.as_polygon(self.p.circle_sides)) for i, o in enumerate(scenario.obstacles)]
-        self.ground_truth_pub.publish(self._true_obstacles())
+        # Where each walker starts, as a polygon: moved by its offset for each message.
+        self._moving_truth = [m.shape.as_polygon(self.p.circle_sides) for m in scenario.moving_obstacles]
+        self.ground_truth_pub.publish(self._true_obstacles(self._ground_truth))
+        self._publish_moving_truth()
         if self.obstacles_pub is not None:
             self._publish_true_obstacles()
         if self.goal_pub is not None:
             self._publish_goal(scenario)
         self.get_logger().info(
-            f'scenario {scenario.name!r}: {len(scenario.obstacles)} obstacles, start {scenario.start.tolist()}, '
-            f'goal {scenario.goal.tolist()}')
+            f'scenario {scenario.name!r}: {len(scenario.obstacles)} obstacles, '
+            f'{len(scenario.moving_obstacles)} moving, start {scenario.start.tolist()}, goal {scenario.goal.tolist()}')
         self._publish_status()
 
     def _on_load_scenario(self, msg: String) -> None:
@@ -229,8 +234,9 @@ class AckermannSim(Node):
         # A scan of the car where it truly is now, stamped now (unless its clock is perturbed):
         # not up to an odom period old.
         self._catch_up()
-        scan = self.lidar.scan_data(self.sim.state[[0, 1, 3]], self.sim.scenario.obstacles, self.epoch + self.sim.time)
+        scan = self.lidar.scan_data(self.sim.state[[0, 1, 3]], self.sim.obstacles, self.epoch + self.sim.time)
         self.scan_pub.publish(scan_to_msg(scan, 1.0 / self.lidar.params.rate))
+        self._publish_moving_truth()
 
     def _on_imu(self) -> None:
         v, theta = self.sim.state[2], self.sim.state[3]
@@ -247,12 +253,26 @@ class AckermannSim(Node):
     def _on_clock(self) -> None:
         self.clock_pub.publish(Clock(clock=self._stamp()))
 
-    def _true_obstacles(self) -> bytes:
+    def _true_obstacles(self, polygons) -> bytes:
         stamp = self._stamp()
-        return encode_obstacles(self._ground_truth, stamp.sec, stamp.nanosec, self.p.odom_frame)
+        return encode_obstacles(polygons, stamp.sec, stamp.nanosec, self.p.odom_frame)
+
+    def _moving_polygons(self, first_id: int) -> list:
+        """Return (id, polygon) of each walker where it is now, the ids from `first_id` on in the scenario's order."""
+        return [(first_id + k, polygon.translated(offset))
+                for k, (polygon, offset) in enumerate(zip(self._moving_truth, self.sim.moving_offsets()))]
+
+    def _publish_moving_truth(self) -> None:
+        """Publish the walkers where they are now on sim/ground_truth_moving (nothing for a static scenario)."""
+        if self._moving_truth:
+            self.moving_truth_pub.publish(self._true_obstacles(self._moving_polygons(0)))
 
     def _publish_true_obstacles(self) -> None:
-        self.obstacles_pub.publish(self._true_obstacles())
+        """Publish every true obstacle where it is now on `obstacles`, the walkers' ids after the static ones'."""
+        polygons = self._ground_truth
+        if self._moving_truth:
+            polygons = polygons + self._moving_polygons(len(polygons))
+        self.obstacles_pub.publish(self._true_obstacles(polygons))
 
     def _publish_goal(self, scenario) -> None:
         """Publish the scenario's goal on goal_pose: in simulation the sim is the user.
@@ -270,7 +290,7 @@ class AckermannSim(Node):
 
     def _publish_status(self) -> None:
         outcome = self.sim.outcome
-        failed = outcome in (Outcome.COLLISION, Outcome.OUT_OF_BOUNDS)
+        failed = outcome in CONTACT_OR_OUT
         if outcome != self._last_outcome:
             report = (f'outcome: {outcome.value} at t={self.sim.run_time:.2f} s of the run, '
                       f'min clearance {self.sim.min_clearance:.3f} m')
@@ -286,6 +306,8 @@ class AckermannSim(Node):
         self.diag.set('sim_time_s', self.sim.time)
         self.diag.set('run_time_s', self.sim.run_time)
         self.diag.set('min_clearance_m', self.sim.min_clearance)
+        if self._moving_truth:
+            self.diag.set('moving_min_clearance_m', self.sim.min_moving_clearance)
         self.diag.set('watchdog_stops', self.sim.watchdog_stops)
         self.diag.set('speed_mps', float(self.sim.state[2]))
         self.diag.set('odom_error_m', self.sim.odometry_error)

@@ -8,6 +8,11 @@ With perturbations (nmpcb_sim.perturbations) commands take effect late, the spee
 wheels have play behind the steering servo, and the odometry (`odometry`) is dead-reckoned with
 its errors, so it drifts from the true `state`. Collisions and the bounds are judged on the
 truth; the goal, given in the odometry's frame, on the odometry: where the stack was told to go.
+
+Moving obstacles (the scenario's walkers, nmpcb_common.moving) walk on the run's clock
+(`run_time`). A contact with one is a `collision` when the car was moving (it drove into it),
+`struck_while_stopped` when the car stood (slower than `stopped_contact_speed`) and the walker
+walked into it; either ends the run. A scenario without walkers costs what it always did.
 """
 from __future__ import annotations
 
@@ -20,7 +25,7 @@ from typing import Optional
 import numpy as np
 
 from nmpcb_common.geometry import wrap_angle
-from nmpcb_common.obstacles import RectangleClearance
+from nmpcb_common.obstacles import MovingRectangleClearance, RectangleClearance
 from nmpcb_common.params import param
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import CommandRejected, VehicleParams, bicycle_step
@@ -34,6 +39,11 @@ class Outcome(str, Enum):
     TIMEOUT = 'timeout'
     OUT_OF_BOUNDS = 'out_of_bounds'
     GOAL_UNREACHABLE = 'goal_unreachable'     # the stack gave the goal up: it found no way there
+    STRUCK_WHILE_STOPPED = 'struck_while_stopped'   # the car stood; a moving obstacle walked into it
+
+
+# End states in which the car stays where it is, stopped.
+CONTACT_OR_OUT = (Outcome.COLLISION, Outcome.OUT_OF_BOUNDS, Outcome.STRUCK_WHILE_STOPPED)
 
 
 @dataclass(frozen=True)
@@ -44,6 +54,8 @@ class SimParams:
     speed_tolerance: float = param(0.05, 'm/s', 'commands beyond the speed limits by more than this are rejected')
     standstill_speed: float = param(0.01, 'm/s', 'slower, and commanded to stand: the watchdog has nothing to brake '
                                     'and counts no stop')
+    stopped_contact_speed: float = param(0.05, 'm/s', 'a moving obstacle that touches the car while it is slower '
+                                         'than this walked into it: outcome struck_while_stopped, not collision')
 
     def __post_init__(self):
         if self.physics_rate <= 0 or self.command_timeout <= 0 or self.max_steer_rate <= 0:
@@ -77,6 +89,9 @@ class Simulator:
         self.outcome = Outcome.RUNNING
         self._clearance = RectangleClearance(scenario.obstacles)
         self.min_clearance = self._footprint_clearance(math.inf)
+        self._moving = list(scenario.moving_obstacles)
+        self._moving_clearance = MovingRectangleClearance([m.shape for m in self._moving])
+        self.min_moving_clearance = math.inf      # of the moving obstacles alone (min_clearance: of all)
         self.rejected_commands = 0
         self.watchdog_stops = 0
         self._target_speed = 0.0
@@ -87,6 +102,8 @@ class Simulator:
         self._watchdog_active = True
         if self.min_clearance <= 0:
             self.outcome = Outcome.COLLISION
+        elif self._moving:
+            self._judge_moving_contact()
 
     def _footprint_clearance(self, within: float) -> float:
         """Clearance of the true footprint, exact up to `within` (see RectangleClearance)."""
@@ -149,7 +166,7 @@ class Simulator:
         v = self.vehicle
         p = self.perturbation
         for _ in range(steps):
-            if self.outcome in (Outcome.COLLISION, Outcome.OUT_OF_BOUNDS):
+            if self.outcome in CONTACT_OR_OUT:
                 self.state[2] = 0.0
                 self.accel = 0.0
                 self.time += dt
@@ -181,6 +198,9 @@ class Simulator:
             self.outcome = Outcome.COLLISION
             self.state[2] = 0.0
             return
+        if self._moving and self._judge_moving_contact():
+            self.state[2] = 0.0
+            return
         x0, y0, x1, y1 = self.scenario.bounds
         if not (x0 <= x <= x1 and y0 <= y <= y1):
             self.outcome = Outcome.OUT_OF_BOUNDS
@@ -190,6 +210,43 @@ class Simulator:
                 self.outcome = Outcome.GOAL_REACHED
             elif self.run_time >= self.scenario.time_limit or self._never_told_to_move():
                 self.outcome = Outcome.TIMEOUT
+
+    def _judge_moving_contact(self) -> bool:
+        """Take the clearance to the moving obstacles where they are now; return whether one touches the car.
+
+        Who touched whom is told by the car's true speed: standing, it was struck.
+        """
+        x, y, speed, theta = self.state
+        v = self.vehicle
+        clearance = self._moving_clearance(v.footprint_centre(x, y, theta), theta, v.length, v.width,
+                                           self.moving_offsets())
+        self.min_moving_clearance = min(self.min_moving_clearance, clearance)
+        self.min_clearance = min(self.min_clearance, clearance)
+        if clearance > 0.0:
+            return False
+        stood = abs(speed) < self.params.stopped_contact_speed
+        self.outcome = Outcome.STRUCK_WHILE_STOPPED if stood else Outcome.COLLISION
+        return True
+
+    def moving_offsets(self) -> np.ndarray:
+        """Return each moving obstacle's displacement (K, 2) from where it starts, at the run's time now."""
+        t = self.run_time
+        return np.array([m.offset(t) for m in self._moving]).reshape(-1, 2)
+
+    @property
+    def obstacles(self) -> list:
+        """Return the true obstacles where they are now: the static ones, then the moving ones.
+
+        A static scenario's is its obstacle list itself (nothing is built).
+        """
+        if not self._moving:
+            return self.scenario.obstacles
+        return list(self.scenario.obstacles) + self.moving_obstacles
+
+    @property
+    def moving_obstacles(self) -> list:
+        """Return the moving obstacles where they are now, in the scenario's order (their ids)."""
+        return [m.shape.translated(d) for m, d in zip(self._moving, self.moving_offsets())]
 
     def give_up(self) -> None:
         """End the run as the stack asks: it found no way to the goal (the car is held still)."""

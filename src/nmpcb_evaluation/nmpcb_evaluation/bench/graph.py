@@ -25,7 +25,7 @@ from nmpcb_bringup.graph import GraphChoice
 from nmpcb_common.config import config_path, profile_path
 from nmpcb_evaluation.bench.jobs import run_jobs
 from nmpcb_evaluation.bench.tables import scenario_of, with_profile
-from nmpcb_sim.generators import FAMILIES
+from nmpcb_sim.generators import FAMILIES, STATIC_FAMILIES
 
 QUICK_JOBS = (('square', 0), ('line', 0))
 DEFAULT_PAIR = ('neural_dubins', 'mdd1')
@@ -90,6 +90,7 @@ def summarise(runs: List[dict]) -> dict:
     clearances = [r['min_clearance_m'] for r in runs if r['min_clearance_m'] is not None]
     return {'success_rate': len(ok) / len(runs) if runs else float('nan'),
             'collisions': sum(r['outcome'] == 'collision' for r in runs),
+            'struck_while_stopped': sum(r['outcome'] == 'struck_while_stopped' for r in runs),
             'outcomes': {o: sum(r['outcome'] == o for r in runs) for o in sorted({str(r['outcome']) for r in runs})},
             'time_to_goal_s': _mean(r['time_to_goal_s'] for r in ok),
             'min_clearance_m': float(min(clearances)) if clearances else None,
@@ -112,7 +113,7 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
     if quick:
         cases = list(QUICK_JOBS)
     else:
-        kinds = list(families or FAMILIES)
+        kinds = list(families or STATIC_FAMILIES)
         unknown = [k for k in kinds if k not in FAMILIES]
         if unknown:
             raise ValueError(f'unknown family {unknown[0]!r}; families: {", ".join(FAMILIES)}')

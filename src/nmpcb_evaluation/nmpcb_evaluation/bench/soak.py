@@ -26,7 +26,7 @@ from nmpcb_common.config import config_path
 from nmpcb_common.node import LATEST_QOS
 from nmpcb_evaluation.bench.stops import ORPHAN_WAIT_S, read_bag
 from nmpcb_evaluation.bench.tables import scenario_of
-from nmpcb_sim.generators import FAMILIES
+from nmpcb_sim.generators import STATIC_FAMILIES
 
 SAMPLE_PERIOD_S = 10.0
 STARTUP_S = 30.0
@@ -41,13 +41,13 @@ FLAT_MB = 2.0
 
 
 def soak_family(i: int) -> str:
-    """Return the family of the soak's i-th scenario: every family in turn."""
-    return list(FAMILIES)[i % len(FAMILIES)]
+    """Return the family of the soak's i-th scenario: every static family in turn (walkers are for benches)."""
+    return list(STATIC_FAMILIES)[i % len(STATIC_FAMILIES)]
 
 
 def soak_scenario(i: int, config: str):
-    """Return the i-th scenario of the soak: every family in turn, each seed once."""
-    return scenario_of(soak_family(i), i // len(FAMILIES), config)
+    """Return the i-th scenario of the soak: every static family in turn, each seed once."""
+    return scenario_of(soak_family(i), i // len(STATIC_FAMILIES), config)
 
 
 def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper') -> List[dict]:
@@ -113,12 +113,12 @@ def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper') -> List[d
     orphans = processes_tagged(tag)
     _plot(memory, out_dir / 'soak_memory.png')
     clearances = [o['min_clearance_m'] for o in outcomes if o['min_clearance_m'] is not None]
-    rows = [{'bench': 'soak', 'minutes': minutes, 'scenario': '+'.join(FAMILIES), 'runs': len(outcomes),
+    rows = [{'bench': 'soak', 'minutes': minutes, 'scenario': '+'.join(STATIC_FAMILIES), 'runs': len(outcomes),
              'success_rate': sum(o['outcome'] == 'goal_reached' for o in outcomes) / max(1, len(outcomes)),
              'collisions': sum(o['outcome'] == 'collision' for o in outcomes),
              'min_clearance_m': min(clearances) if clearances else None,
              'by_family': {f: f'{sum(o["outcome"] == "goal_reached" for o in outcomes if o["family"] == f)}/'
-                              f'{sum(o["family"] == f for o in outcomes)}' for f in FAMILIES},
+                              f'{sum(o["family"] == f for o in outcomes)}' for f in STATIC_FAMILIES},
              'fallbacks': fallbacks, 'nodes_died': died, 'crashed': crashed(codes),
              'orphans': list(orphans.values()), 'bag': read_bag(bag)}]
     for name in (n for n in memory[0] if n != 't_s') if memory else []:

@@ -110,7 +110,8 @@ def scenario_of(kind: str, seed: int, config: str = 'sim_paper', scale: float = 
     and the controller's margin are the config's (what the gap family calls passable).
     """
     setup = Setup.of(config)
-    params = GeneratorParams(scale=scale, footprint_width=setup.vehicle.width, margin=setup.mpc.clearance_margin)
+    params = GeneratorParams(scale=scale, footprint_width=setup.vehicle.width, margin=setup.mpc.clearance_margin,
+                             car_speed=setup.planner.reference_speed)
     return FAMILIES[kind](EVALUATION_SEED_BASE + seed, params)
 
 
@@ -162,7 +163,8 @@ def _run(job: tuple) -> dict:
             'planner_ms': float(planner_ms.mean()) if planner_ms.size else 0.0,
             'controller_ms': float(controller_ms.mean()) if controller_ms.size else 0.0,
             'max_step_ms': float((planner_ms[:steps] + controller_ms[:steps]).max()) if steps else 0.0,
-            'min_clearance_m': record.min_clearance, 'failures': record.failures,
+            'min_clearance_m': record.min_clearance, 'moving_min_clearance_m': record.min_moving_clearance,
+            'failures': record.failures,
             'fallbacks': sum(v for k, v in record.fallbacks.items() if k != 'brake')}
 
 
@@ -175,6 +177,9 @@ def summarise(runs: List[dict]) -> dict:
             'time_to_goal_s': float(np.mean([r['time_to_goal_s'] for r in ok])) if ok else None,
             'min_clearance_m': float(min(r['min_clearance_m'] for r in runs)),
             'collisions': sum(r['outcome'] == 'collision' for r in runs),
+            'struck_while_stopped': sum(r['outcome'] == 'struck_while_stopped' for r in runs),
+            'moving_min_clearance_m': min((r['moving_min_clearance_m'] for r in runs
+                                           if r.get('moving_min_clearance_m') is not None), default=None),
             'failures': sum(r['failures'] for r in runs),
             'fallbacks': sum(r['fallbacks'] for r in runs),
             'runs': len(runs)}
@@ -225,6 +230,11 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
     return rows
 
 
+def _struck(row: dict) -> str:
+    """Return the runs a walker ended by walking into the standing car, for the collisions cell ('' for none)."""
+    return f" (+{row['struck_while_stopped']} struck while stopped)" if row.get('struck_while_stopped') else ''
+
+
 TITLES = {'square': 'Table I: random square scenarios', 'line': 'Table II: random line scenarios'}
 
 
@@ -252,6 +262,7 @@ def markdown(rows: List[dict]) -> str:
                        f"| {cell(r['planner_ms'], r['paper_planner_ms'], '{:.1f} ms')} "
                        f"| {cell(r['controller_ms'], r['paper_controller_ms'], '{:.1f} ms')} "
                        f"| {cell(r['mean_max_ms'], r['paper_max_ms'], '{:.1f} ms')} | {to_goal} "
-                       f"| {r['collisions']}/{r['runs']} | {r['min_clearance_m']:.2f} m | {r['fallbacks']} |")
+                       f"| {r['collisions']}/{r['runs']}{_struck(r)} | {r['min_clearance_m']:.2f} m "
+                       f"| {r['fallbacks']} |")
         out.append('')
     return '\n'.join(out)
