@@ -3,10 +3,14 @@
 Judged from the recording alone: the car's true footprint (vehicle parameters of the config)
 along its true track where the sim recorded one (`sim/ground_truth_odom`: the odometry may drift
 from it), else along the odometry, against the ground-truth obstacles when the sim recorded them
-(`sim/ground_truth`), else against what perception published at the time (`obstacles`); the
-goal from `goal_pose`, reached as the sim judges it, by the odometry (the goal's frame); the
-control rate from `cmd_vel`; solve times and fallbacks from the controller's `diagnostics`;
-command limits from `cmd_vel`.
+(`sim/ground_truth`), else against what perception published at the time (`obstacles`), and
+against the moving obstacles (walkers) where the sim recorded them at each scan
+(`sim/ground_truth_moving`), moved between two recordings as they walk; the goal from
+`goal_pose`, reached as the sim judges it, by the odometry (the goal's frame); the control rate
+from `cmd_vel`; solve times and fallbacks from the controller's `diagnostics`; command limits
+from `cmd_vel`. A first contact with a walker while the car stood (slower than
+`stopped_contact_speed`) is `struck_while_stopped`, apart from a `collision` (the car drove
+into something).
 
 Command times are when the controller sent them (the TwistStamped stamp), not when the recorder
 received them: a recorder that falls behind must not show up as a gap in control. Whether the
@@ -23,13 +27,13 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon
-from nmpcb_common.obstacles import RectangleClearance
+from nmpcb_common.obstacles import MovingRectangleClearance, RectangleClearance
 from nmpcb_common.vehicle import VehicleParams
 
 CONTROLLER_NODE = 'mpc_controller'
 DRIVER_NODE = 'ackermann_sim'
-TOPICS = ['odom', 'sim/ground_truth_odom', 'cmd_vel', 'sim/ground_truth', 'obstacles', 'goal_pose', 'plan',
-          'sim/status', 'diagnostics']
+TOPICS = ['odom', 'sim/ground_truth_odom', 'cmd_vel', 'sim/ground_truth', 'sim/ground_truth_moving', 'obstacles',
+          'goal_pose', 'plan', 'sim/status', 'diagnostics']
 
 
 @dataclass
@@ -41,6 +45,8 @@ class RunRecord:
     commands: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # t sent, v, yaw rate
     ground_truth: List[ConvexPolygon] = field(default_factory=list)
     perceived: List[Tuple[float, List[ConvexPolygon]]] = field(default_factory=list)
+    # The walkers where the sim had them at each scan: t, (id, polygon) of each.
+    moving: List[Tuple[float, List[Tuple[int, ConvexPolygon]]]] = field(default_factory=list)
     # When each obstacle set was sent (its publisher's stamp where the bag has it, else when it
     # was recorded), and the stamp of the scan it came from.
     obstacle_stamps: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -64,6 +70,9 @@ class CheckLimits:
     speed_tolerance: float = 0.05
     # Slower than this (odometry), and told to stand, the car has nothing for a watchdog to brake.
     standstill_speed: float = 0.05
+    # Slower than this (true speed), the car stood when a walker touched it (the sim's
+    # sim.stopped_contact_speed).
+    stopped_contact_speed: float = 0.05
 
 
 def _diag_values(msg) -> Dict[str, Dict[str, str]]:
@@ -96,7 +105,7 @@ def load_run(bag_path: Path) -> RunRecord:
             stamped = header is not None and (header.stamp.sec or header.stamp.nanosec)
             sent = stamp_to_seconds(header.stamp) - t0 * 1e-9 if stamped else t
             commands.append([sent, twist.linear.x, twist.angular.z])
-        elif topic in ('sim/ground_truth', 'obstacles'):
+        elif topic in ('sim/ground_truth', 'sim/ground_truth_moving', 'obstacles'):
             try:
                 obstacles = decode_obstacles(raw.data)
             except MalformedMessage as err:
@@ -105,6 +114,9 @@ def load_run(bag_path: Path) -> RunRecord:
             polygons = [p for _, p in obstacles.polygons]
             if topic == 'sim/ground_truth':
                 record.ground_truth = polygons
+                continue
+            if topic == 'sim/ground_truth_moving':
+                record.moving.append((t, list(obstacles.polygons)))
                 continue
             record.perceived.append((t, polygons))
             if obstacles.stamp is not None:
@@ -162,6 +174,35 @@ def _clearances(record: RunRecord, vehicle: VehicleParams) -> Tuple[np.ndarray, 
     return out, source
 
 
+def _moving_clearances(record: RunRecord, vehicle: VehicleParams) -> np.ndarray:
+    """Return the true footprint's clearance to the walkers along the true track (inf where none were recorded).
+
+    Walkers only translate: between two recorded sets a walker found in both (by id, with as
+    many vertices) is moved along the straight line from one to the other, so that sets
+    recorded with each scan judge the track at its own times.
+    """
+    track = true_track(record)
+    out = np.full(len(track), np.inf)
+    if not record.moving or not len(track):
+        return out
+    times = np.array([t for t, _ in record.moving])
+    index = np.clip(np.searchsorted(times, track[:, 0], side='right') - 1, 0, len(times) - 1)
+    for i in np.unique(index).tolist():
+        walkers = record.moving[i][1]
+        if not walkers:
+            continue
+        later = dict(record.moving[i + 1][1]) if i + 1 < len(times) else {}
+        span = times[i + 1] - times[i] if i + 1 < len(times) else np.inf
+        shift = np.array([later[j].centroid - p.centroid if j in later and len(later[j].vertices) == len(p.vertices)
+                          else np.zeros(2) for j, p in walkers])
+        clearance = MovingRectangleClearance([p for _, p in walkers])
+        for k in np.flatnonzero(index == i).tolist():
+            t, x, y, yaw, _ = track[k]
+            part = float(np.clip((t - times[i]) / span, 0.0, 1.0))
+            out[k] = clearance(vehicle.footprint_centre(x, y, yaw), yaw, vehicle.length, vehicle.width, part * shift)
+    return out
+
+
 def scan_to_command_latency(record: RunRecord) -> np.ndarray:
     """For each perceived obstacle set, the time from its scan's stamp to the next command.
 
@@ -192,15 +233,27 @@ def check_run(record: RunRecord, vehicle: VehicleParams, limits: CheckLimits = C
         failures.append('no odometry recorded')
         result.update(passed=False, failures=failures)
         return result
-    clear, source = _clearances(record, vehicle)
-    collided = clear <= 0.0
+    static, source = _clearances(record, vehicle)
+    moving = _moving_clearances(record, vehicle)
+    clear = np.minimum(static, moving)
     result['obstacles_source'] = source
     # None (JSON null) when there was nothing to be near.
     result['min_clearance_m'] = float(clear.min()) if np.isfinite(clear.min()) else None
-    result['collision'] = bool(collided.any())
-    if collided.any():
-        result['first_collision_s'] = float(true_track(record)[np.argmax(collided), 0])
-        failures.append(f'collision at t={result["first_collision_s"]:.2f} s ({source} obstacles)')
+    result['moving_min_clearance_m'] = float(moving.min()) if record.moving and np.isfinite(moving.min()) else None
+    contact = clear <= 0.0
+    # Who touched whom, from the first contact: a walker reaching a car that stands struck it.
+    first = int(np.argmax(contact))
+    struck = bool(contact.any() and static[first] > 0.0
+                  and abs(true_track(record)[first, 4]) < limits.stopped_contact_speed)
+    result['collision'] = bool(contact.any()) and not struck
+    result['struck_while_stopped'] = struck
+    if struck:
+        result['first_struck_s'] = float(true_track(record)[first, 0])
+        failures.append(f'struck while stopped by a moving obstacle at t={result["first_struck_s"]:.2f} s')
+    elif contact.any():
+        result['first_collision_s'] = float(true_track(record)[first, 0])
+        failures.append(f'collision at t={result["first_collision_s"]:.2f} s ({source} obstacles'
+                        + (', moving ones' if record.moving else '') + ')')
     elif clear.min() < limits.min_clearance:
         failures.append(f'clearance {clear.min():.3f} m below {limits.min_clearance} m')
 
@@ -295,6 +348,14 @@ def plot_run(record: RunRecord, vehicle: VehicleParams, out_dir: Path,
     obstacles = record.ground_truth or (record.perceived[-1][1] if record.perceived else [])
     for poly in obstacles:
         ax.fill(*poly.vertices.T, color='black', alpha=0.8)
+    # Each walker's way (its centre), and where it was last.
+    walkers: Dict[int, list] = {}
+    for _, now in record.moving:
+        for j, poly in now:
+            walkers.setdefault(j, []).append(poly)
+    for polys in walkers.values():
+        ax.plot(*np.array([p.centroid for p in polys]).T, color='tab:red', lw=0.8, ls=':')
+        ax.fill(*polys[-1].vertices.T, color='tab:red', alpha=0.6)
     for _, xy in record.plans[::10]:
         ax.plot(*xy.T, color='tab:orange', lw=0.8, alpha=0.6)
     track = true_track(record)
@@ -363,7 +424,8 @@ def vehicle_from_config(config_file: Path) -> VehicleParams:
 
 def summary_lines(result: dict) -> Sequence[str]:
     keys = ['passed', 'goal_reached', 'closest_to_goal_m', 'final_distance_to_goal_m', 'collision', 'min_clearance_m',
-            'obstacles_source', 'control_rate_hz', 'max_command_gap_s', 'missed_cycles',
+            'struck_while_stopped', 'moving_min_clearance_m', 'obstacles_source', 'control_rate_hz',
+            'max_command_gap_s', 'missed_cycles',
             'driver_watchdog_stops', 'solve_ms',
             'scan_to_command_ms',
             'fallbacks', 'limit_violations', 'sim_outcome']
