@@ -56,4 +56,9 @@ def test_the_moving_clearance_is_that_of_the_obstacles_moved():
         offsets = rng.uniform(-3.0, 3.0, (3, 2))
         centre, yaw = rng.uniform(-1.0, 1.0, 2), rng.uniform(-np.pi, np.pi)
         moved = RectangleClearance([s.translated(d) for s, d in zip(shapes, offsets)])
-        assert moving(centre, yaw, 2.0, 1.0, offsets) == pytest.approx(moved(centre, yaw, 2.0, 1.0), abs=1e-9)
+        exact = moved(centre, yaw, 2.0, 1.0)
+        assert moving(centre, yaw, 2.0, 1.0, offsets) == pytest.approx(exact, abs=1e-9)
+        # Exact up to `within`; beyond it, only more than `within`.
+        within = rng.uniform(0.0, 3.0)
+        bounded = moving(centre, yaw, 2.0, 1.0, offsets, within)
+        assert bounded == pytest.approx(exact, abs=1e-9) if exact <= within else bounded > within

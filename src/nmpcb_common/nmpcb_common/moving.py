@@ -18,8 +18,9 @@ Pure numpy; no ROS.
 """
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -39,10 +40,12 @@ class MovingObstacle:
     speed: float = 0.0
     at_end: str = 'stop'
     delay: float = 0.0
-    # The route the reference point walks (start, path points, and the way back for a loop)
-    # and the distance along it at each of its points.
-    _route: np.ndarray = field(init=False, repr=False, compare=False)
-    _along: np.ndarray = field(init=False, repr=False, compare=False)
+    # The route the reference point walks (start, path points, and the way back for a loop),
+    # from its start, and the distance along it at each of its points: plain floats, since the
+    # simulator asks at every physics step and numpy costs several times more on two numbers.
+    _route: Tuple[Tuple[float, float], ...] = field(init=False, repr=False, compare=False)
+    _along: Tuple[float, ...] = field(init=False, repr=False, compare=False)
+    _velocity: Tuple[float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if (self.velocity is None) == (self.path is None):
@@ -54,6 +57,7 @@ class MovingObstacle:
             if not np.isfinite(velocity).all():
                 raise ValueError('velocity must be finite')
             object.__setattr__(self, 'velocity', velocity)
+            object.__setattr__(self, '_velocity', tuple(velocity.tolist()))
             return
         if self.at_end not in AT_END:
             raise ValueError(f'at_end must be one of {", ".join(AT_END)}, got {self.at_end!r}')
@@ -64,11 +68,13 @@ class MovingObstacle:
             raise ValueError('a path needs at least one finite [x, y] point')
         object.__setattr__(self, 'path', path)
         route = np.vstack([self.reference, path] + ([self.reference] if self.at_end == 'loop' else []))
+        route = route - route[0]
         legs = np.hypot(*np.diff(route, axis=0).T)
         if legs.sum() <= 0:
             raise ValueError('a path must lead away from where the obstacle starts')
-        object.__setattr__(self, '_route', route)
-        object.__setattr__(self, '_along', np.concatenate([[0.0], np.cumsum(legs)]))
+        keep = np.concatenate([[True], legs > 0])      # a point walked to twice in a row is one point
+        object.__setattr__(self, '_route', tuple(map(tuple, route[keep].tolist())))
+        object.__setattr__(self, '_along', tuple(np.concatenate([[0.0], np.cumsum(legs[legs > 0])]).tolist()))
 
     @property
     def reference(self) -> np.ndarray:
@@ -77,10 +83,15 @@ class MovingObstacle:
 
     def offset(self, t: float) -> np.ndarray:
         """Return the displacement (2,) of the shape at time `t` from where it starts."""
+        return np.array(self.offset_xy(t))
+
+    def offset_xy(self, t: float) -> Tuple[float, float]:
+        """Return the displacement at time `t` as two floats (what the simulator asks at every physics step)."""
         moving = max(0.0, t - self.delay)
         if self.velocity is not None:
-            return self.velocity * moving
-        length = self._along[-1]
+            return self._velocity[0] * moving, self._velocity[1] * moving
+        along, route = self._along, self._route
+        length = along[-1]
         walked = self.speed * moving
         if self.at_end == 'stop':
             walked = min(walked, length)
@@ -89,9 +100,10 @@ class MovingObstacle:
         else:
             walked %= 2 * length
             walked = 2 * length - walked if walked > length else walked
-        point = np.array([np.interp(walked, self._along, self._route[:, 0]),
-                          np.interp(walked, self._along, self._route[:, 1])])
-        return point - self._route[0]
+        leg = min(bisect_right(along, walked), len(along) - 1)     # the leg from point leg - 1 to point leg
+        (x0, y0), (x1, y1) = route[leg - 1], route[leg]
+        part = (walked - along[leg - 1]) / (along[leg] - along[leg - 1])
+        return x0 + part * (x1 - x0), y0 + part * (y1 - y0)
 
     def at(self, t: float) -> Obstacle:
         """Return the shape where it is at time `t`."""

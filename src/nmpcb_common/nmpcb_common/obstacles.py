@@ -7,6 +7,7 @@ Pure numpy; no ROS.
 """
 from __future__ import annotations
 
+import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -163,25 +164,37 @@ class MovingRectangleClearance:
 
     Each obstacle is given where it starts and asked about with its displacement: the distance
     from the rectangle to an obstacle moved by d is the distance from the rectangle moved by -d
-    to the obstacle, so nothing is rebuilt as they move. Circles go in one vectorised pass; each
-    polygon has a RectangleClearance of its own (walkers are few).
+    to the obstacle, so nothing is rebuilt as they move. The simulator asks at every physics step
+    about a few walkers: the circles' distances and the polygons' lower bounds (from their
+    bounding circles) are plain float arithmetic, several times faster than numpy on so few;
+    only a polygon whose bound lies within `within` has a RectangleClearance asked.
     """
 
     def __init__(self, shapes: Sequence):
-        self._circles = np.array([i for i, s in enumerate(shapes) if isinstance(s, Circle)], dtype=int)
-        self._circle_centres = np.array([shapes[i].center for i in self._circles]).reshape(-1, 2)
-        self._circle_radii = np.array([shapes[i].radius for i in self._circles])
-        self._polygons = [(i, RectangleClearance([s])) for i, s in enumerate(shapes) if not isinstance(s, Circle)]
+        self._centres = [tuple(s.centroid.tolist()) for s in shapes]
+        self._radii = [s.bounding_radius for s in shapes]
+        self._polygons = {i: RectangleClearance([s]) for i, s in enumerate(shapes) if not isinstance(s, Circle)}
 
-    def __call__(self, centre, yaw: float, length: float, width: float, offsets: np.ndarray) -> float:
-        """Distance from the rectangle to the nearest obstacle, each moved by its row of `offsets` (K, 2)."""
-        centre = np.asarray(centre, dtype=float)
-        nearest = np.inf
-        if len(self._circles):
-            heading = np.array([np.cos(yaw), np.sin(yaw)])
-            half = np.array([length / 2, width / 2])
-            gaps = _box_distance(self._circle_centres + offsets[self._circles], centre, heading, half)
-            nearest = max(0.0, float((gaps - self._circle_radii).min()))
-        for i, clearance in self._polygons:
-            nearest = min(nearest, clearance(centre - offsets[i], yaw, length, width))
-        return nearest
+    def __call__(self, centre, yaw: float, length: float, width: float, offsets: np.ndarray,
+                 within: float = np.inf) -> float:
+        """Distance from the rectangle to the nearest obstacle, each moved by its row of `offsets` (K, 2).
+
+        As RectangleClearance's: a result up to `within` is exact, a larger one only says that
+        nothing is within `within`.
+        """
+        cx, cy = float(centre[0]), float(centre[1])
+        c, s = math.cos(yaw), math.sin(yaw)
+        half_length, half_width = length / 2, width / 2
+        lower = []
+        for (x, y), radius, (dx, dy) in zip(self._centres, self._radii, np.asarray(offsets).tolist()):
+            px, py = x + dx - cx, y + dy - cy
+            u, w = abs(px * c + py * s) - half_length, abs(py * c - px * s) - half_width
+            lower.append(math.hypot(max(u, 0.0), max(w, 0.0)) + min(max(u, w), 0.0) - radius)
+        nearest = math.inf
+        for i in sorted(range(len(lower)), key=lower.__getitem__):
+            if lower[i] > min(nearest, within):
+                break
+            polygon = self._polygons.get(i)
+            nearest = min(nearest, max(0.0, lower[i]) if polygon is None else
+                          polygon(np.array([cx, cy]) - offsets[i], yaw, length, width, within))
+        return nearest if nearest < math.inf or not lower else max(0.0, min(lower))

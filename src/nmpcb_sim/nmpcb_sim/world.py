@@ -219,7 +219,7 @@ class Simulator:
         x, y, speed, theta = self.state
         v = self.vehicle
         clearance = self._moving_clearance(v.footprint_centre(x, y, theta), theta, v.length, v.width,
-                                           self.moving_offsets())
+                                           self.moving_offsets(), max(self.min_moving_clearance, 0.0))
         self.min_moving_clearance = min(self.min_moving_clearance, clearance)
         self.min_clearance = min(self.min_clearance, clearance)
         if clearance > 0.0:
@@ -231,7 +231,7 @@ class Simulator:
     def moving_offsets(self) -> np.ndarray:
         """Return each moving obstacle's displacement (K, 2) from where it starts, at the run's time now."""
         t = self.run_time
-        return np.array([m.offset(t) for m in self._moving]).reshape(-1, 2)
+        return np.array([m.offset_xy(t) for m in self._moving]).reshape(-1, 2)
 
     @property
     def obstacles(self) -> list:
