@@ -83,6 +83,20 @@ scan_to_polygons:
     reobserve_distance: 0.1                     # m, a remembered surface within this of a new return is the same surface (replaced)
     max_polygons: 64                            # most polygons published per scan, nearest to the robot first
     marker_line_width: 0.05                     # m, LINE_STRIP width for RViz
+    # Moving obstacles: tracked across scans, velocities on obstacles/tracks, kept out of the memory.
+    tracking.enabled: true                      # track obstacles across scans: publish their velocities on obstacles/tracks and keep moving ones out of the memory (off: every obstacle is static, as before tracking)
+    tracking.min_returns: 3                     # objects (clusters of returns) with fewer returns are not tracked
+    tracking.max_object_size: 1.5               # m, objects (clusters of returns) wider than this are structure: never tracked, always static
+    tracking.association_distance: 0.5          # m, farthest a cluster centroid may lie from a track's predicted one and be its next measurement
+    tracking.acceleration_noise: 1.0            # m/s^2, standard deviation of the white acceleration of the constant-velocity model
+    tracking.measurement_noise: 0.1             # m, standard deviation of a centroid measurement, in each direction
+    tracking.spread_noise: 1.0                  # the centroid's standard deviation grows by this times the spread (standard deviation) of its cluster's returns in each direction: partial views shift it
+    tracking.initial_speed_noise: 1.5           # m/s, standard deviation of a new track's velocity (it starts at 0)
+    tracking.moving_speed: 0.4                  # m/s, a track whose speed, less moving_confidence standard deviations, reaches this is moving
+    tracking.static_speed: 0.2                  # m/s, a moving track whose speed, less moving_confidence standard deviations, falls below this is static again
+    tracking.moving_confidence: 2.0             # standard deviations of speed subtracted before it is compared
+    tracking.track_timeout: 0.5                 # s, a track not seen for this long is dropped
+    tracking.footprint_history: 10              # scans of footprints (where its returns lay) a track keeps: once moving, the memory forgets its returns there
 
 # The Neural Dubins planner and the obstacle-unaware Dubins baseline.
 neural_dubins_planner:

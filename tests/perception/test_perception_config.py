@@ -2,7 +2,6 @@
 
 The parameters are the dataclass, the declared ROS parameters and config/perception_params.yaml.
 """
-import dataclasses
 import math
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import pytest
 import rclpy
 import yaml
 
+from nmpcb_common.params import parameter_infos
 from nmpcb_evaluation.bench.perception import run_bench
 from nmpcb_evaluation.perception_figures import render
 from nmpcb_perception.params import PerceptionParams
@@ -17,7 +17,7 @@ from nmpcb_perception.params import PerceptionParams
 CONFIGS = [Path(__file__).resolve().parents[2] / 'config' / f'{name}.yaml' for name in ('sim_paper', 'robot_small')]
 # Set per configuration to match its simulated sensor; every other value is the default.
 SCENE_SPECIFIC = {'mount_x', 'range_noise', 'persistence_radius'}
-FIELDS = {f.name: f.default for f in dataclasses.fields(PerceptionParams)}
+FIELDS = {info.name: info.default for info in parameter_infos(PerceptionParams)}
 
 
 def same(a, b):
@@ -39,7 +39,7 @@ def test_the_config_files_list_every_parameter_with_a_comment(config):
 
 
 def test_every_field_has_a_description():
-    assert all(f.metadata.get('doc') for f in dataclasses.fields(PerceptionParams))
+    assert all(info.doc for info in parameter_infos(PerceptionParams))
 
 
 def test_the_node_declares_every_parameter_with_its_default():

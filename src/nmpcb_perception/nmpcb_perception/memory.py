@@ -202,6 +202,18 @@ def crosses_free_space(h: np.ndarray, vertices: Ragged, view: ScanView) -> np.nd
     return crossed
 
 
+def within_any(points: np.ndarray, circles: np.ndarray) -> np.ndarray:
+    """Whether each point lies within any of the circles (m, 3: x, y, radius)."""
+    inside = np.zeros(len(points), dtype=bool)
+    lo, hi = circles[:, :2] - circles[:, 2:], circles[:, :2] + circles[:, 2:]
+    # Only the points inside the circles' bounding box are measured against each circle.
+    near = np.flatnonzero(np.all((points >= lo.min(axis=0)) & (points <= hi.max(axis=0)), axis=1))
+    if len(near):
+        gap = points[near, None, :] - circles[None, :, :2]
+        inside[near] = np.any(np.einsum('pci,pci->pc', gap, gap) <= circles[:, 2] ** 2, axis=1)
+    return inside
+
+
 class ObstacleMemory:
     def __init__(self, persistence_time: float, persistence_radius: float, reobserve_distance: float,
                  min_returns: int, band: float, thickness: float):
@@ -272,10 +284,13 @@ class ObstacleMemory:
         return ids, points[candidates[first]]
 
     def update(self, points: np.ndarray, owner: np.ndarray, count: int, view: ScanView,
-               laser: np.ndarray, robot_xy: np.ndarray, stamp: float) -> Obstacles:
+               laser: np.ndarray, robot_xy: np.ndarray, stamp: float,
+               forget: Optional[np.ndarray] = None) -> Obstacles:
         """Fold this scan's straight pieces into the memory, and return every obstacle polygon.
 
-        The pieces are returns in the laser frame, grouped by piece in beam order.
+        The pieces are returns in the laser frame, grouped by piece in beam order. `forget`:
+        circles (m, 3: x, y, radius in odom) where remembered returns are forgotten whatever
+        the scan says of them (where moving obstacles were); they still pass their ids on.
         """
         tracks = self._tracks
         rotation = _rotation(laser[2])
@@ -284,6 +299,8 @@ class ObstacleMemory:
         # Which remembered returns survive this scan, and which new piece saw them again.
         alive = (stamp - tracks.stamp <= self.persistence_time) & \
             (np.hypot(*(tracks.points - robot_xy).T) <= self.persistence_radius)
+        if forget is not None and len(forget) and len(tracks.points):
+            alive &= ~within_any(tracks.points, forget)
         status, seen_by = classify_points(local, view, self.reobserve_distance)
         removed = ~alive | (status != KEEP)
         seen = status == SEEN

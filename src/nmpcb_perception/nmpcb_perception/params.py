@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass
 
 from nmpcb_common.params import param
+from nmpcb_perception.tracking import TrackingParams
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,9 @@ class PerceptionParams:
     # Output.
     max_polygons: int = param(64, '', 'most polygons published per scan, nearest to the robot first')
     marker_line_width: float = param(0.05, 'm', 'LINE_STRIP width for RViz')
+
+    # Moving obstacles (nmpcb_perception.tracking): tracking.* parameters.
+    tracking: TrackingParams = TrackingParams()
 
     def __post_init__(self):
         positive = ('range_noise', 'breakpoint_distance', 'breakpoint_min_incidence',

@@ -7,6 +7,11 @@ Usage:
     result = core.process(LaserScanData(...))
     for obstacle in result.obstacles:       # nearest first, at most max_polygons
         obstacle.id, obstacle.vertices, obstacle.polygon.A, obstacle.polygon.b
+    result.tracks                           # velocities of the published ids it tracks
+
+Each object of the scan (a cluster of its segmentation) is tracked (nmpcb_perception.tracking);
+the returns of those judged moving are forgotten by the memory one scan after they were seen,
+and where they lay in the scans before, so that no ghost stays behind them.
 """
 from __future__ import annotations
 
@@ -17,12 +22,14 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from nmpcb_common.scan import LaserScanData
+from nmpcb_common.tracks_cdr import ObstacleTracks
 from nmpcb_perception.memory import ObstacleMemory, TrackedPolygon
 from nmpcb_perception.odometry import PoseBuffer, compose
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.polygons import Ragged
 from nmpcb_perception.scan import classify_beams, scan_problem
 from nmpcb_perception.segmentation import cluster_starts, expand_ranges, split_and_merge
+from nmpcb_perception.tracking import Clusters, Tracker, TrackUpdate
 from nmpcb_perception.view import ScanView
 
 
@@ -36,6 +43,7 @@ class ScanResult:
     pieces: int = 0                        # polygons from this scan's own returns
     total: int = 0                         # polygons before the max_polygons cap
     laser_pose: Optional[np.ndarray] = None
+    tracks: ObstacleTracks = field(default_factory=ObstacleTracks.empty)   # of the published obstacles
 
 
 class ScanToPolygons:
@@ -46,6 +54,7 @@ class ScanToPolygons:
                                      params.reobserve_distance, params.min_remembered_returns,
                                      band=params.range_noise,
                                      thickness=params.range_noise)
+        self.tracker = Tracker(params.tracking) if params.tracking.enabled else None
         self._last_stamp = -math.inf
 
     def add_odometry(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
@@ -73,6 +82,8 @@ class ScanToPolygons:
         if scan.stamp < self._last_stamp:
             # Time went backwards (a bag restarted, a sim reset): what was remembered is stale.
             self.memory.clear()
+            if self.tracker is not None:
+                self.tracker.reset()
         self._last_stamp = scan.stamp
         laser = compose(robot, (p.mount_x, p.mount_y, p.mount_yaw))
 
@@ -90,10 +101,36 @@ class ScanToPolygons:
         idx, owner = expand_ranges(first, last)
 
         view = self._view(scan, beams, ranges, bearings, valid, points, starts, first, last)
-        every = self.memory.update(points[idx], owner, len(first), view, laser, robot[:2], scan.stamp)
+        update = None
+        if self.tracker is not None:
+            clusters = clusters_in_odom(points, starts, laser, p.range_noise, scan.angle_increment,
+                                        seen_whole(view, valid, starts))
+            update = self.tracker.update(clusters, scan.stamp)
+        every = self.memory.update(points[idx], owner, len(first), view, laser, robot[:2], scan.stamp,
+                                   forget=None if update is None else update.zones)
         chosen = nearest(every.vertices, robot[:2], p.max_polygons)
+        tracks = ObstacleTracks.empty() if update is None else \
+            self._tracks_of(every.ids, chosen, np.searchsorted(starts, first, side='right') - 1, update)
         return ScanResult(scan.stamp, obstacles=[every.polygon(k) for k in chosen], points_kept=len(valid),
-                          dropped=beams.dropped, pieces=len(first), total=len(every.ids), laser_pose=laser)
+                          dropped=beams.dropped, pieces=len(first), total=len(every.ids), laser_pose=laser,
+                          tracks=tracks)
+
+    def _tracks_of(self, ids: np.ndarray, chosen: List[int], piece_cluster: np.ndarray,
+                   update: TrackUpdate) -> ObstacleTracks:
+        """Return the velocity of each published polygon of this scan's pieces whose object has one.
+
+        The pieces come first among the memory's polygons; each takes its cluster's track.
+        """
+        chosen = np.asarray(chosen, dtype=int)
+        fresh = chosen[chosen < len(piece_cluster)]
+        row = update.track[piece_cluster[fresh]]
+        fresh, row = fresh[row >= 0], row[row >= 0]
+        t = self.tracker
+        # One measurement gives a position, the second a first velocity.
+        known = t.updates[row] >= 2
+        fresh, row = fresh[known], row[known]
+        return ObstacleTracks(ids=ids[fresh], positions=t.state[row, :2], velocities=t.state[row, 2:],
+                              covariances=t.covariance[row, 2:, 2:], moving=t.moving[row])
 
     def _view(self, scan, beams, ranges, bearings, valid, points, starts, first, last) -> ScanView:
         b = len(ranges)
@@ -116,6 +153,47 @@ class ScanToPolygons:
                         beam_bearing=bearings, beam_point=beam_point, beam_cluster=cluster,
                         beam_piece=piece, floor=self.params.breakpoint_distance,
                         min_incidence=self.params.breakpoint_min_incidence)
+
+
+def seen_whole(view: ScanView, valid: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Whether the beam beside each end of each cluster saw past it (ended farther, or had no return).
+
+    valid: the beams of the returns; starts: each cluster's first return. An end at the edge of
+    a partial field of view, or beside a beam without a reading, is not seen.
+    """
+    if not len(starts):
+        return np.zeros(0, dtype=bool)
+    beams = len(view.beam_range)
+    first = valid[starts]
+    last = valid[np.append(starts[1:], len(valid)) - 1]
+    ends = [(first, first - 1), (last, last + 1)]
+    whole = np.ones(len(starts), dtype=bool)
+    for own, beside in ends:
+        inside = (beside >= 0) & (beside < beams)
+        if view.full_circle:
+            beside, inside = beside % beams, np.ones(len(own), dtype=bool)
+        free = view.beam_free[np.clip(beside, 0, beams - 1)]
+        whole &= inside & (free > view.beam_range[own])
+    return whole
+
+
+def clusters_in_odom(points: np.ndarray, starts: np.ndarray, laser: np.ndarray, range_noise: float,
+                     angle_increment: float, whole: np.ndarray) -> Clusters:
+    """Return the centroid, scatter and radius of each cluster of returns (laser frame, beam order) in odom."""
+    if not len(starts):
+        return Clusters(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0, dtype=int), np.zeros(0),
+                        whole)
+    size = np.diff(np.append(starts, len(points)))
+    owner = np.repeat(np.arange(len(starts)), size)
+    centroid = np.add.reduceat(points, starts, axis=0) / size[:, None]
+    d = points - centroid[owner]
+    scatter = np.add.reduceat(d[:, :, None] * d[:, None, :], starts, axis=0) / size[:, None, None]
+    radius = np.sqrt(np.maximum.reduceat(np.einsum('pi,pi->p', d, d), starts)) + range_noise
+    c, s = math.cos(laser[2]), math.sin(laser[2])
+    rotation = np.array([[c, -s], [s, c]])
+    spacing = np.hypot(*centroid.T) * angle_increment
+    return Clusters(centroid @ rotation.T + laser[:2], rotation @ scatter @ rotation.T, radius, size, spacing,
+                    whole)
 
 
 def distances_to(vertices: Ragged, point: np.ndarray) -> np.ndarray:
