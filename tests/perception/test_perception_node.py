@@ -12,14 +12,17 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonInstanceStamped
 from nav_msgs.msg import Odometry
+from perception_synthetic import synthetic_scan, wall
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import LaserScan, PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
 
+from nmpcb_common.geometry import Circle
 from nmpcb_common.marker_cdr import decode_obstacles
 from nmpcb_common.msgconv import seconds_to_stamp, stamp_to_seconds, yaw_to_quaternion
-from nmpcb_common.node import SENSOR_QOS
+from nmpcb_common.node import LATEST_QOS, SENSOR_QOS
+from nmpcb_common.tracks_cdr import decode_tracks
 from nmpcb_evaluation.testing import Graph
 
 NODE = 'scan_to_polygons'
@@ -151,3 +154,53 @@ def test_a_nan_scan_and_a_foreign_frame_are_counted_not_fatal(graph, sick):
     wait_until(lambda: any(math.isclose(stamp_to_seconds(m.markers[0].header.stamp), stamp, abs_tol=1e-6)
                            for _, m in markers), 5.0, 'the set of the NaN scan')
     assert not graph.group.dead()
+
+
+TRACK_FIELDS = [('id', PointField.UINT32), ('x', PointField.FLOAT32), ('y', PointField.FLOAT32),
+                ('vx', PointField.FLOAT32), ('vy', PointField.FLOAT32), ('var_vx', PointField.FLOAT32),
+                ('cov_vxvy', PointField.FLOAT32), ('var_vy', PointField.FLOAT32), ('moving', PointField.UINT8)]
+
+
+def test_a_walker_has_its_velocity_on_obstacles_tracks_stamped_like_its_obstacles(graph):
+    """The walker crosses 4 m ahead at 1.2 m/s, 10 scans a second; the car stands."""
+    scan_pub, odom_pub, markers, _ = connect(graph)
+    tracks = graph.subscribe('obstacles/tracks', PointCloud2, LATEST_QOS)
+    velocity = np.array([0.0, 1.2])
+    back = wall(9.0, -6.0, 9.0, 6.0)
+    t0 = 100.0
+    stamps = []
+    for k in range(40):
+        t = t0 + 0.1 * k
+        walker = np.array([4.0, -2.4]) + velocity * 0.1 * k
+        scan = synthetic_scan([Circle(walker, 0.25), back], stamp=t, noise=0.02, rng=np.random.default_rng(k))
+        odom_pub.publish(odom_msg(t, 0.0, 0.0, 0.0))
+        time.sleep(0.01)
+        scan_pub.publish(scan_msg(scan))
+        stamps.append(round(t, 6))
+        time.sleep(0.05)
+    wait_until(lambda: len(tracks) >= 30 and len(markers) >= 30, 15.0, 'tracks')
+
+    by_stamp = {round(stamp_to_seconds(m.markers[0].header.stamp), 6): m for _, m in markers}
+    walker_rows = 0
+    for _, cloud in tracks:
+        stamp = round(stamp_to_seconds(cloud.header.stamp), 6)
+        assert stamp in stamps and stamp in by_stamp, 'each tracks message pairs with the obstacles of its scan'
+        assert cloud.header.frame_id == 'odom'
+        assert (cloud.height, cloud.is_dense, cloud.is_bigendian) == (1, True, False)
+        assert [(f.name, f.datatype) for f in cloud.fields] == TRACK_FIELDS
+        decoded = decode_tracks(serialize_message(cloud))
+        assert len(decoded.ids) == cloud.width
+        published = {m.id for m in by_stamp[stamp].markers[1:]}
+        assert set(decoded.ids.tolist()) <= published, 'rows are of obstacle ids published in that scan'
+        assert np.all(np.linalg.eigvalsh(decoded.covariances) >= 0)
+        k = stamps.index(stamp)
+        if k < 15:
+            continue
+        walker = np.array([4.0, -2.4]) + velocity * 0.1 * k
+        mine = np.hypot(*(decoded.positions - walker).T) < 0.5
+        assert mine.any(), f'scan {k}: the walker has no row'
+        assert np.all(decoded.moving[mine])
+        assert np.all(np.hypot(*(decoded.velocities[mine] - velocity).T) <= 0.2)
+        assert not decoded.moving[~mine].any(), 'the wall stands still'
+        walker_rows += 1
+    assert walker_rows >= 15

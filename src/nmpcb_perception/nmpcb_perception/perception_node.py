@@ -1,8 +1,10 @@
 """scan_to_polygons: LaserScan + Odometry in, convex obstacle polygons in odom out.
 
 Subscribes `scan` (SensorData) and `odom` (reliable); publishes `obstacles` (MarkerArray: a
-DELETEALL, then one closed LINE_STRIP per polygon, stamped with the scan), `obstacles/polygons`
-(one PolygonInstanceStamped per polygon) and `diagnostics`. All the work is in
+DELETEALL, then one closed LINE_STRIP per polygon, stamped with the scan), right after it
+`obstacles/tracks` (PointCloud2: the velocity of each tracked obstacle id, the same stamp;
+not with `tracking.enabled` false), `obstacles/polygons` (one PolygonInstanceStamped per
+polygon) and `diagnostics`. All the work is in
 nmpcb_perception.pipeline; this node converts messages, declares parameters and schedules.
 """
 from __future__ import annotations
@@ -15,7 +17,7 @@ from geometry_msgs.msg import PolygonInstanceStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import LaserScan, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from nmpcb_common.cdr import decode_odometry, encode_polygon_instance
@@ -29,6 +31,7 @@ from nmpcb_common.node import (
     declare_parameters,
     spin_node,
 )
+from nmpcb_common.tracks_cdr import encode_tracks
 from nmpcb_perception.odometry import NEWER_THAN_ODOMETRY
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanResult, ScanToPolygons
@@ -44,6 +47,8 @@ class PerceptionNode(Node):
         self.core = ScanToPolygons(self.params)
         self.diagnostics = Diagnostics(self)
         self._markers = self.create_publisher(MarkerArray, 'obstacles', LATEST_QOS)
+        self._tracks = self.create_publisher(PointCloud2, 'obstacles/tracks', LATEST_QOS) \
+            if self.params.tracking.enabled else None
         # SensorData QoS, with a history deep enough that one scan's burst of polygons fits.
         burst = QoSProfile(depth=max(self.params.max_polygons, SENSOR_QOS.depth),
                            reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
@@ -97,6 +102,8 @@ class PerceptionNode(Node):
         stamp = msg.header.stamp
         self._markers.publish(encode_obstacles([(o.id, o) for o in result.obstacles], stamp.sec, stamp.nanosec,
                                                frame, self.params.marker_line_width))
+        if self._tracks is not None:
+            self._tracks.publish(encode_tracks(result.tracks, stamp.sec, stamp.nanosec, frame))
         for obstacle in result.obstacles:
             self._polygons.publish(encode_polygon_instance(obstacle.id, obstacle.vertices, stamp.sec, stamp.nanosec,
                                                            frame))
@@ -114,6 +121,8 @@ class PerceptionNode(Node):
         d.set('remembered_polygons', stats.remembered_polygons)
         d.set('remembered_points', stats.remembered_points)
         d.set('remembered_dropped_crossing_free_space', stats.dropped_crossing_free_space)
+        d.set('tracked', len(result.tracks.ids))
+        d.set('moving', int(result.tracks.moving.sum()))
         d.set('processing_ms', elapsed_ms)
         d.set('processing_ms_max', max(elapsed_ms, d.values.get('processing_ms_max', 0.0)))
         d.status(DiagnosticStatus.OK, 'ok')
