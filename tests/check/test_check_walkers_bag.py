@@ -1,6 +1,7 @@
 """A walker walks into the standing car in the simulator; the recording says so, apart from a collision."""
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import String
@@ -28,8 +29,10 @@ def test_a_walker_walking_into_the_standing_car_is_recorded_and_checked_apart(tm
     bag = tmp_path / 'bag'
     with Graph() as graph:
         graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={'output': str(bag)})
-        graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': str(scenario)})
+        graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
+                    params={'scenario': str(scenario), 'publish_ground_truth_obstacles': True})
         graph.subscribe('sim/ground_truth_moving', MarkerArray)
+        graph.subscribe('obstacles', MarkerArray)
         graph.wait_for('odom', Odometry, timeout=20)
         time.sleep(2.0)   # the recorder discovers the sim's topics
         pub = graph.publisher('cmd_vel', TwistStamped)
@@ -37,13 +40,27 @@ def test_a_walker_walking_into_the_standing_car_is_recorded_and_checked_apart(tm
         start.twist.linear.x = 0.01   # a command to move starts the run's clock; the car hardly moves
         pub.publish(start)
         status = graph.wait_for('sim/status', String, lambda m: m.data != 'running', timeout=15, since=0.0)
+        diagnostics = graph.wait_for('diagnostics', DiagnosticArray, _reports('moving_min_clearance_m'), timeout=5)
         time.sleep(1.0)   # the recorder takes what is left
         walkers = graph.messages('sim/ground_truth_moving', MarkerArray)
+        truth = graph.messages('obstacles', MarkerArray)
     assert status.data == 'struck_while_stopped'
     # DELETEALL, then the two walkers by their ids, where each was at the scan.
     assert len(walkers) > 10 and [m.id for m in walkers[-1].markers[1:]] == [0, 1]
     first_y = walkers[0].markers[1].points[0].y
     assert walkers[-1].markers[1].points[0].y < first_y - 1.0
+    # In place of perception, the truth has them too, where they are.
+    assert len(truth[-1].markers) == 3 and truth[-1].markers[1].points[0].y < first_y - 1.0
+    assert float(_value(diagnostics, 'moving_min_clearance_m')) == 0.0
     result = check_run(load_run(bag), vehicle_from_config(config_path('sim_paper')))
     assert result['struck_while_stopped'] and not result['collision'], result['failures']
     assert result['moving_min_clearance_m'] == 0.0 and result['sim_outcome'] == 'struck_while_stopped'
+
+
+def _value(msg, key):
+    return next(kv.value for status in msg.status for kv in status.values if kv.key == key)
+
+
+def _reports(key):
+    """Return a predicate: the diagnostics carry `key` (the sim's, once the run ended)."""
+    return lambda msg: any(kv.key == key for status in msg.status for kv in status.values)
