@@ -2,8 +2,9 @@
 
     python -m nmpcb_evaluation.scenario_figures [--out docs/scenario_families.png] [--seeds 3]
 
-Seeds are the benchmarks' (from EVALUATION_SEED_BASE): obstacles in grey, the start pose as
-an arrow in blue, the goal in green, the world's bounds as the frame.
+Seeds are the benchmarks' (from EVALUATION_SEED_BASE): obstacles in grey, walkers in orange
+where they start with their course over the first WALKER_COURSE_S of the run dotted, the start
+pose as an arrow in blue, the goal in green, the world's bounds as the frame.
 """
 from __future__ import annotations
 
@@ -20,6 +21,16 @@ from nmpcb_common.geometry import Circle  # noqa: E402
 from nmpcb_planner.dataset import EVALUATION_SEED_BASE  # noqa: E402
 from nmpcb_sim.generators import FAMILIES  # noqa: E402
 
+# The walkers' course drawn: the time a car at its nominal speed takes to cross the square [s].
+WALKER_COURSE_S = 25.0
+
+
+def _patch(obstacle, colour: str):
+    patch = (plt.Circle(obstacle.center, obstacle.radius) if isinstance(obstacle, Circle)
+             else plt.Polygon(obstacle.vertices, closed=True))
+    patch.set(facecolor=colour, edgecolor='0.2', linewidth=0.5)
+    return patch
+
 
 def draw(out: Path, seeds: int = 3) -> Path:
     """Write the figure: a row per family, a column per seed."""
@@ -29,10 +40,11 @@ def draw(out: Path, seeds: int = 3) -> Path:
             ax = axes[row, col]
             scenario = generate(EVALUATION_SEED_BASE + col)
             for o in scenario.obstacles:
-                patch = (plt.Circle(o.center, o.radius) if isinstance(o, Circle)
-                         else plt.Polygon(o.vertices, closed=True))
-                patch.set(facecolor='0.6', edgecolor='0.2', linewidth=0.5)
-                ax.add_patch(patch)
+                ax.add_patch(_patch(o, '0.6'))
+            for walker in scenario.moving_obstacles:
+                ax.add_patch(_patch(walker.shape, 'tab:orange'))
+                course = [walker.reference + walker.offset(t) for t in np.linspace(0.0, WALKER_COURSE_S, 100)]
+                ax.plot(*np.array(course).T, color='tab:orange', linestyle=':', linewidth=1.0)
             x, y, theta = scenario.start
             ax.annotate('', xy=(x + 3 * np.cos(theta), y + 3 * np.sin(theta)), xytext=(x, y),
                         arrowprops={'arrowstyle': '->', 'color': 'tab:blue', 'linewidth': 1.5})
