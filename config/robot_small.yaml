@@ -127,6 +127,9 @@ neural_dubins_planner:
     planner.recovery.route_resolution: 0.1        # m, cell size of the route search
     planner.recovery.route_margin: 2.0            # m, the route search covers the box around car and goal grown by this
     planner.recovery.route_look_spacing: 0.2      # m, backing out, a route is looked for after every this much travel
+    planner.recovery.route_turn_margin: 1.2       # the route the car drives turns at this many times the car's tightest radius at most
+    planner.recovery.route_join_distance: 4.0     # m, the route is redrawn as Dubins hops of at most this far along it
+    planner.recovery.route_detour: 1.5            # a hop after the first is at most this many times the stretch of route it replaces (no loops)
     planner.recovery.route_speed: 0.6             # m/s, cruise speed along the route
     planner.recovery.route_lateral_accel: 0.5     # m/s^2, the speed along the route keeps v^2 times its curvature below this
     planner.recovery.route_deviation: 0.6         # m, a car this far from its route searches it again
@@ -161,6 +164,9 @@ dubins_planner:
     planner.recovery.route_resolution: 0.1        # m, cell size of the route search
     planner.recovery.route_margin: 2.0            # m, the route search covers the box around car and goal grown by this
     planner.recovery.route_look_spacing: 0.2      # m, backing out, a route is looked for after every this much travel
+    planner.recovery.route_turn_margin: 1.2       # the route the car drives turns at this many times the car's tightest radius at most
+    planner.recovery.route_join_distance: 4.0     # m, the route is redrawn as Dubins hops of at most this far along it
+    planner.recovery.route_detour: 1.5            # a hop after the first is at most this many times the stretch of route it replaces (no loops)
     planner.recovery.route_speed: 0.6             # m/s, cruise speed along the route
     planner.recovery.route_lateral_accel: 0.5     # m/s^2, the speed along the route keeps v^2 times its curvature below this
     planner.recovery.route_deviation: 0.6         # m, a car this far from its route searches it again

@@ -1,8 +1,10 @@
 """Deadlock recovery in the planner's core and in the in-process closed loop.
 
-A lack of progress is found, the car backs out along a clear way and takes a route around, and
-a goal no route reaches is given up. In the real-time graph (Neural Dubins with its network,
-perception, fatrop) the same two scenarios do not pass yet: docs/benchmarks.md, the graph bench.
+A lack of progress is found, the car backs out along a clear way and takes a route around that
+it can drive, and a goal no route reaches is given up. The closed loops run the stack as the
+graph does (the network, MDD-I, the paper's config). In the real-time graph the wide wall
+passes; the boxed goal does not (perception remembers too little to see that no way exists):
+docs/benchmarks.md, the graph bench.
 """
 from dataclasses import replace
 
@@ -13,9 +15,9 @@ from nmpcb_common.geometry import ConvexPolygon, clearance
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
+from nmpcb_evaluation.bench.tables import Setup, make_planner
 from nmpcb_evaluation.closed_loop import run_closed_loop
 from nmpcb_evaluation.testing import BENT_WALL, BOX, DEADLOCK_GOAL, deadlock_scenario
-from nmpcb_planner.planner import NeuralDubinsPlanner, PlannerParams
 from nmpcb_planner.recovery import NORMAL, REVERSE, ROUTE, UNREACHABLE, Recovery, RecoveryParams
 
 CAR = VehicleParams()
@@ -84,6 +86,31 @@ def test_a_stalled_car_backs_out_along_a_clear_way_then_takes_a_route_round():
     assert np.all(step.plan.speeds[:-1] > 0) and np.all(step.plan.speeds <= PARAMS.route_speed + 1e-9)
 
 
+def test_the_route_round_a_pocket_is_one_the_car_can_drive_from_where_it_backed_out_to():
+    # Stalled in the bent wall's pocket, turned towards its lower wing (as the stack stalls):
+    # the grid's route turns south on the spot, tighter than the car can.
+    recovery = _recovery()
+    stalled = np.array([15.6, -3.3, -0.69])
+    for k in range(int((PARAMS.progress_window + 0.5) / 0.1)):
+        step = recovery.step(stalled, GOAL, BENT_WALL, 0.1 * k)
+    assert step.source == REVERSE
+    back = -np.array([np.cos(stalled[2]), np.sin(stalled[2])])
+    t = PARAMS.progress_window + 0.6
+    for s in np.arange(0.25, PARAMS.reverse_distance + 0.25, 0.25):
+        pose = np.array([*(stalled[:2] + s * back), stalled[2]])
+        step = recovery.step(pose, GOAL, BENT_WALL, t)
+        t += 0.25
+        if step.source == ROUTE:
+            break
+    assert step.source == ROUTE
+    poses = step.plan.poses
+    assert np.hypot(*(poses[0, :2] - pose[:2])) < 0.3 and abs(poses[0, 2] - pose[2]) < 0.1
+    turn = np.abs(np.diff(np.unwrap(poses[:, 2]))) / np.maximum(np.hypot(*np.diff(poses[:, :2], axis=0).T), 1e-9)
+    assert np.max(turn[:-1]) <= 1.0 / recovery.turning_radius        # drawn at 1.2 times it, joins included
+    assert min(clearance(CAR.footprint(*p), BENT_WALL) for p in poses) >= PARAMS.route_clearance
+    assert np.hypot(*(poses[-1, :2] - GOAL[:2])) < 1.0
+
+
 def test_with_nothing_clear_behind_the_route_comes_at_once():
     behind = ConvexPolygon.rectangle(13.6, 0.0, 1.0, 4.0)                # 0.1 m behind the rear bumper
     recovery = _recovery()
@@ -115,15 +142,16 @@ def test_the_parameters_are_checked():
 # --- in the closed loop --------------------------------------------------------------------
 
 def _stack():
-    planner = NeuralDubinsPlanner(PlannerParams(), CAR, use_network=False)   # straight at the goal
-    controller = MpcController(MpcParams(solver='ipopt', deadline=1.0), CAR)
-    return planner, controller
+    """Return the stack as the graph runs it: Neural Dubins with its network, MDD-I, the paper's config."""
+    setup = Setup.of('sim_paper')
+    return make_planner('neural_dubins', setup), MpcController(setup.mpc, setup.vehicle)
 
 
 @pytest.mark.slow
 def test_the_car_backs_out_of_a_wall_too_wide_and_reaches_the_goal_round_it():
     planner, controller = _stack()
-    record = run_closed_loop(deadlock_scenario(BENT_WALL, 'wide_wall'), CAR, controller, planner)
+    record = run_closed_loop(deadlock_scenario(BENT_WALL, 'wide_wall'), CAR, controller, planner,
+                             sim_params=Setup.of('sim_paper').sim)
     assert record.outcome == 'goal_reached', record.outcome
     assert planner.recovery.deadlocks >= 1
     assert np.min(record.trajectory[:, 2]) < -0.3                      # it backed out
@@ -134,7 +162,8 @@ def test_the_car_backs_out_of_a_wall_too_wide_and_reaches_the_goal_round_it():
 @pytest.mark.slow
 def test_an_unreachable_goal_is_given_up_in_the_configured_time_with_the_car_still():
     planner, controller = _stack()
-    record = run_closed_loop(deadlock_scenario(BOX, 'boxed_goal'), CAR, controller, planner)
+    record = run_closed_loop(deadlock_scenario(BOX, 'boxed_goal'), CAR, controller, planner,
+                             sim_params=Setup.of('sim_paper').sim)
     assert record.outcome == 'goal_unreachable'
     # Given up one progress window after the car last came progress_distance nearer the goal (as
     # the watch counts it), then braked to a stop.

@@ -119,15 +119,16 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
 
 def smooth_path(points: np.ndarray, window: float, step: float) -> np.ndarray:
     """Smooth by a moving average over `window` metres of arc length, endpoints kept, resampled every `step`."""
-    dense = _resample(points, step)
+    dense = resample_path(points, step)
     half = max(int(round(window / step / 2)), 1)
     padded = np.vstack([np.repeat(dense[:1], half, axis=0), dense, np.repeat(dense[-1:], half, axis=0)])
     kernel = np.ones(2 * half + 1) / (2 * half + 1)
     smoothed = np.column_stack([np.convolve(padded[:, k], kernel, mode='valid') for k in range(2)])
-    return _resample(smoothed, step)
+    return resample_path(smoothed, step)
 
 
-def _resample(points: np.ndarray, step: float) -> np.ndarray:
+def resample_path(points: np.ndarray, step: float) -> np.ndarray:
+    """Return the polyline's points every `step` metres of arc length, its end included."""
     seg = np.hypot(*np.diff(points, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     keep = np.concatenate([[True], seg > 1e-9])

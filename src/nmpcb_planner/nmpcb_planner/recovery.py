@@ -6,15 +6,19 @@ the car makes progress (the planner plans as usual) and takes over when it does 
 - **Progress**: the car must come `progress_distance` nearer the goal within every
   `progress_window` (a stall fails this, and so does a loop).
 - **Backing out**: along the car's axis, at `reverse_speed`, while the footprint keeps
-  `reverse_clearance` from every obstacle, until a route leaves the way the car faces (looked
-  for every `route_look_spacing` of travel) or `reverse_distance` is backed; the controller
-  checks every command against its certified stop, in reverse as forwards.
+  `reverse_clearance` from every obstacle, until a route leaves the way the car faces and the
+  car can drive it (looked for every `route_look_spacing` of travel) or `reverse_distance` is
+  backed; the controller checks every command against its certified stop, in reverse as
+  forwards.
 - **A route**: A* over the obstacles the planner is given (perception's memory included) keeps
   the rear axle half the car's width plus `route_clearance` from them where it can, leaving
-  the way the car faces where it can. It becomes the plan, at `route_speed`, slower where it
-  turns (`route_lateral_accel`). It is searched again when the obstacles block it or the car
-  strays from it, and followed until the car is `clear_distance` nearer the goal than where it
-  got stuck; then the planner plans again.
+  the way the car faces where it can. An A* route turns on the spot where the car cannot, so
+  it is redrawn as Dubins hops from the car's pose (turns of `route_turn_margin` times the
+  tightest, the footprint `route_clearance` clear); backing out goes on until that succeeds.
+  The route becomes the plan, at `route_speed`, slower where it turns (`route_lateral_accel`).
+  It is searched again when the obstacles block it or the car strays from it, and followed
+  until the car is `clear_distance` nearer the goal than where it got stuck; then the planner
+  plans again.
 - **Unreachable**: no route at all, even as tight as the car itself, when the deadlock is
   found (or later): the goal is given up and the car holds still; the route is searched again
   every `route_replan_period`, in case the obstacles change.
@@ -30,8 +34,9 @@ import numpy as np
 from nmpcb_common.geometry import Obstacle, clearance
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
-from nmpcb_common.search import SearchParams, grid_path, smooth_path
+from nmpcb_common.search import SearchParams, grid_path, resample_path, smooth_path
 from nmpcb_common.vehicle import VehicleParams
+from nmpcb_planner.dubins import candidate_paths, turn_and_straight
 
 NORMAL, REVERSE, ROUTE, UNREACHABLE = 'normal', 'reverse', 'route', 'unreachable'
 
@@ -51,6 +56,11 @@ class RecoveryParams:
     route_resolution: float = param(0.5, 'm', 'cell size of the route search')
     route_margin: float = param(10.0, 'm', 'the route search covers the box around car and goal grown by this')
     route_look_spacing: float = param(1.0, 'm', 'backing out, a route is looked for after every this much travel')
+    route_turn_margin: float = param(1.2, '', "the route the car drives turns at this many times the car's tightest "
+                                     'radius at most')
+    route_join_distance: float = param(20.0, 'm', 'the route is redrawn as Dubins hops of at most this far along it')
+    route_detour: float = param(1.5, '', 'a hop after the first is at most this many times the stretch of route it '
+                                'replaces (no loops)')
     route_speed: float = param(2.0, 'm/s', 'cruise speed along the route')
     route_lateral_accel: float = param(1.0, 'm/s^2', 'the speed along the route keeps v^2 times its curvature '
                                        'below this')
@@ -62,12 +72,16 @@ class RecoveryParams:
 
     def __post_init__(self):
         for name in ('progress_window', 'progress_distance', 'reverse_speed', 'route_resolution',
-                     'route_look_spacing', 'route_speed', 'route_lateral_accel', 'route_deviation',
-                     'route_replan_period', 'clear_distance'):
+                     'route_look_spacing', 'route_join_distance', 'route_speed', 'route_lateral_accel',
+                     'route_deviation', 'route_replan_period', 'clear_distance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'recovery.{name} must be positive, got {getattr(self, name)}')
         if min(self.reverse_distance, self.reverse_clearance, self.route_clearance, self.route_margin) < 0:
             raise ValueError('recovery distances and clearances must not be negative')
+        if not self.route_detour >= 1.0:
+            raise ValueError(f'recovery.route_detour must be at least 1, got {self.route_detour}')
+        if not self.route_turn_margin >= 1.0:
+            raise ValueError(f'recovery.route_turn_margin must be at least 1, got {self.route_turn_margin}')
 
 
 @dataclass
@@ -120,9 +134,9 @@ class Recovery:
             backed = float(np.dot(self._reverse_from[:2] - pose[:2],
                                   [np.cos(self._reverse_from[2]), np.sin(self._reverse_from[2])]))
             if backed >= self._next_look:
-                # Far enough back once a route leaves the way the car faces.
+                # Far enough back once a route leaves the way the car faces, and the car can drive it.
                 self._next_look = backed + p.route_look_spacing
-                route = self._search(pose, goal, obstacles, forward_only=True)
+                route = self._search(pose, goal, obstacles, forward_only=True, drivable=True)
                 if route is not None:
                     self._follow(route, distance, t)
             if self.mode == REVERSE and backed < self._reverse_length - self.path_step:
@@ -148,7 +162,10 @@ class Recovery:
         self.mode, self._next_look = REVERSE, 0.0
 
     def _search_again(self, pose, goal, obstacles, distance: float, t: float) -> None:
-        route = self._search(pose, goal, obstacles)
+        # A route the car cannot join as it stands is still better than none: it leads away.
+        route = self._search(pose, goal, obstacles, drivable=True)
+        if route is None:
+            route = self._search(pose, goal, obstacles)
         if route is None:
             self.mode, self._route_time = UNREACHABLE, t
         else:
@@ -196,11 +213,12 @@ class Recovery:
     # --- the route --------------------------------------------------------------------------
 
     def _search(self, pose: np.ndarray, goal: np.ndarray, obstacles,
-                forward_only: bool = False) -> Optional[np.ndarray]:
+                forward_only: bool = False, drivable: bool = False) -> Optional[np.ndarray]:
         """Return the smoothed route from the car to the goal, or None when no search finds one.
 
         The search tries the way the car faces with the clearance; then (not `forward_only`) any
-        way with it, then as tight as the car itself.
+        way with it, then as tight as the car itself. A `drivable` route is redrawn as the car
+        can drive it (None where it cannot).
         """
         p, veh = self.params, self.vehicle
         ends = np.array([pose[:2], goal[:2]])
@@ -214,8 +232,56 @@ class Recovery:
                                   preferred_clearance=inflation + 1.0)
             points = grid_path(pose, goal, obstacles, bounds, search, circles, forward)
             if points is not None:
-                return smooth_path(points, search.smoothing_window, self.path_step)
+                route = smooth_path(points, search.smoothing_window, self.path_step)
+                if not drivable:
+                    return route
+                # A hop may swing a turning radius wider than the grid it redraws.
+                return self._drivable(pose, route, obstacles, bounds + self.turning_radius * np.array([-1, -1, 1, 1]))
         return None
+
+    def _drivable(self, pose: np.ndarray, route: np.ndarray, obstacles, bounds: np.ndarray) -> Optional[np.ndarray]:
+        """Return the route redrawn as Dubins hops the car can drive from its pose, or None.
+
+        Each hop is a clear Dubins path to a point of the route within `route_join_distance`
+        (with the route's heading there), the one that leaves the shortest way to the end; only
+        the first hop, which may have to turn the car round, may be longer than `route_detour`
+        times the stretch of route it replaces. Every pose stays in `bounds`.
+        """
+        p = self.params
+        step = np.diff(route, axis=0)
+        heading = np.append(np.arctan2(step[:, 1], step[:, 0]), np.arctan2(step[-1, 1], step[-1, 0]))
+        along = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
+        spacing = max(1, round(p.route_look_spacing / self.path_step))
+        radius = self.turning_radius * p.route_turn_margin
+        footprint = _FootprintDiscs(self.vehicle, p.route_clearance, obstacles)
+        hops, here, i = [], np.asarray(pose, dtype=float), 0
+        while i < len(route) - 1:
+            joins = np.flatnonzero((along > along[i]) & (along <= along[i] + p.route_join_distance))[::-spacing]
+            # The hop that makes the whole way shortest first; after the first, no loops.
+            candidates = sorted(((path.length + along[-1] - along[j], -j, j, path) for j in joins
+                                 for path in self._hops(here, route, heading, j, radius)
+                                 if not hops or path.length <= p.route_detour * (along[j] - along[i])),
+                                key=lambda c: c[:2])
+            hop = None
+            for _, _, j, path in candidates:
+                poses, _ = path.sample(self.path_step)
+                if _inside(poses, bounds) and footprint.clear(poses):
+                    hop = poses
+                    break
+            if hop is None:
+                return None
+            hops.append(hop[:-1, :2])
+            here, i = hop[-1], j
+        # Hops end between samples: evenly spaced again, the headings drawn from the points hold.
+        return resample_path(np.vstack(hops + [route[-1:]]), self.path_step)
+
+    @staticmethod
+    def _hops(here: np.ndarray, route: np.ndarray, heading: np.ndarray, j: int, radius: float) -> list:
+        """Return the Dubins paths from `here` onto the route's point j: at its end, any heading will do."""
+        if j == len(route) - 1:
+            path = turn_and_straight(here, route[j], radius)
+            return [path] if path is not None else []
+        return candidate_paths(here, [*route[j], heading[j]], radius)
 
     def _blocked(self, obstacles) -> bool:
         """Whether an obstacle now lies on the route (within half the car's width of it)."""
@@ -238,3 +304,34 @@ class Recovery:
         limits = np.sqrt(self.params.route_lateral_accel / np.maximum(np.append(curvature, curvature[-1]), 1e-6))
         poses = np.column_stack([rest, np.append(heading, heading[-1])])
         return Plan.along(poses, s, self.params.route_speed, self.goal_decel, t0=t, limits=limits)
+
+
+class _FootprintDiscs:
+    """The car's footprint as discs along its axis, each kept `clearance` from the obstacles.
+
+    Discs make the check of a whole path a few vectorised distance calls; they cover the true
+    rectangle (and a little more at its sides).
+    """
+
+    def __init__(self, vehicle: VehicleParams, clearance: float, obstacles):
+        count = max(1, math.ceil(vehicle.length / vehicle.width))
+        spacing = vehicle.length / count
+        self.offsets = vehicle.centre_offset + spacing * (np.arange(count) - (count - 1) / 2)
+        self.needed = math.hypot(spacing / 2, vehicle.width / 2) + clearance
+        self.obstacles = list(obstacles)
+        self.centroids = np.array([o.centroid for o in self.obstacles]).reshape(-1, 2)
+        self.radii = np.array([o.bounding_radius for o in self.obstacles])
+
+    def clear(self, poses: np.ndarray) -> bool:
+        """Whether every disc of the footprint at every pose (M, 3) keeps its clearance."""
+        heading = np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=1)
+        centres = (poses[:, None, :2] + self.offsets[None, :, None] * heading[:, None, :]).reshape(-1, 2)
+        # Only an obstacle whose bounding circle comes within reach needs its exact distance.
+        low, high = centres.min(axis=0), centres.max(axis=0)
+        gap = np.hypot(*np.maximum(np.maximum(low - self.centroids, self.centroids - high), 0.0).T) - self.radii
+        return all(np.min(self.obstacles[k].signed_distance(centres)) >= self.needed
+                   for k in np.flatnonzero(gap < self.needed))
+
+
+def _inside(poses: np.ndarray, bounds: np.ndarray) -> bool:
+    return bool(np.all((poses[:, :2] >= bounds[:2]) & (poses[:, :2] <= bounds[2:])))
