@@ -223,6 +223,7 @@ mpc_controller:
     step_on_obstacles: true             # step as soon as a new obstacle set arrives (scan-synchronised); the timer steps only when none came for obstacles_timeout
     obstacles_timeout: 0.12             # s, with step_on_obstacles: the timer steps when no obstacle set came for this long (over one control period)
     odom_timeout: 0.3                   # s; older odometry -> brake
+    tracks_timeout: 0.3                 # s; obstacles/tracks older than this (or with no stamp near the obstacles') -> every obstacle taken as static, counted tracks_stale
     command_latency: 0.02               # s; from the timer to the command taking effect (compute + transport); the state is predicted to then
     goal_tolerance: 0.5                 # m; within this of the last plan pose, hold still
     cmd_vel_stamped: true               # publish TwistStamped (false: plain Twist)
@@ -265,6 +266,10 @@ mpc_controller:
     stop_margin: 0.1                    # clearance of the true footprint that the braking part of a certified stop keeps [m]
     stop_check_spacing: 0.1             # travel between checked poses of a stop [m]
     driver_timeout: 0.2                 # the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last (the car holds it this long, then brakes); 0 = trust the next command to come
+    predict_obstacles: true             # moving obstacles (a velocity from obstacles/tracks) are predicted along the horizon and the stop checks, their margin growing with the velocity's uncertainty; false = every obstacle stays where it was seen
+    prediction_margin_gain: 1.0         # standard deviations of a moving obstacle's speed estimate by which its margin grows per second of prediction
+    prediction_margin_cap: 0.3          # m, most a moving obstacle's margin grows by
+    prediction_stand_time: 2.0          # s, a solve whose stops a moving obstacle reaches is refused for braking only if the braking car then stands clear of them this long (one that stops in a walker's way is struck there); else it is used, its stops certified against the rest
 
 # MCAP recording, laid out as `ros2 bag record -s mcap` writes it.
 mcap_recorder:

@@ -212,14 +212,17 @@ def test_once_braking_the_car_keeps_braking_with_its_steering_until_a_solve_is_u
 
 def test_a_last_command_is_held_for_the_watchdog_then_the_car_brakes_with_its_steering():
     state = np.array([1.0, 2.0, 3.0, 0.5])
-    assert np.allclose(last_command_stop(VEHICLE, state, 3.0, 0.2, 0.0, 0.1),
+    assert np.allclose(last_command_stop(VEHICLE, state, 3.0, 0.2, 0.0, 0.1)[0],
                        stopping_arc(VEHICLE, state, 0.2, 0.1))
-    straight = last_command_stop(VEHICLE, state, 3.0, 0.0, 0.2, 0.1)
+    straight, times = last_command_stop(VEHICLE, state, 3.0, 0.0, 0.2, 0.1)
     travel = np.hypot(*(straight[-1, :2] - state[:2]))
     assert travel == pytest.approx(3.0 * 0.2 + 3.0 ** 2 / (2 * VEHICLE.max_accel), abs=1e-6)
     assert straight[-1, 2] == pytest.approx(0.0)
+    # Each pose's time: the hold, then braking at the limit to standstill.
+    assert np.all(np.diff(times) >= 0)
+    assert times[-1] == pytest.approx(0.2 + 3.0 / VEHICLE.max_accel)
     # Speeding up towards the setpoint within the acceleration limit during the hold.
-    faster = last_command_stop(VEHICLE, state, 3.5, 0.0, 0.2, 0.1)
+    faster = last_command_stop(VEHICLE, state, 3.5, 0.0, 0.2, 0.1)[0]
     assert np.hypot(*(faster[-1, :2] - state[:2])) > travel
 
 

@@ -5,7 +5,7 @@ They are kept up to date by the nodes' subscriptions, with every unusable messag
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -23,7 +23,7 @@ class PlanningInputs:
     """What the planner and controller nodes work from, kept up to date by their subscriptions.
 
     It holds the latest finite odometry state [x, y, v, theta] of base_link in odom with its
-    receive time, the latest obstacle set (polygons and their stable ids), and the goal
+    receive time, the latest obstacle set (polygons, their stable ids and its stamp), and the goal
     [x, y, theta]. A message that cannot be used changes nothing and is counted on `diagnostics`
     (`odom_rejected`, `odom_malformed`, `obstacles_rejected`, `obstacles_malformed`,
     `goal_rejected`; a goal's reason is logged too).
@@ -42,6 +42,7 @@ class PlanningInputs:
         self.state_time = -math.inf
         self.polygons: list = []
         self.ids: list = []
+        self.obstacles_stamp: Optional[Tuple[int, int]] = None     # (sec, nanosec), the scan's
         self.goal: Optional[np.ndarray] = None
 
     def now(self) -> float:
@@ -90,6 +91,7 @@ class PlanningInputs:
         if obstacles.rejected:
             self._diag.count('obstacles_rejected', obstacles.rejected)
         self.ids = [i for i, _ in obstacles.polygons]
+        self.obstacles_stamp = obstacles.stamp
         self.polygons = [poly for _, poly in obstacles.polygons]
         if self._after_obstacles is not None:
             self._after_obstacles()

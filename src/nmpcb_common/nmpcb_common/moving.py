@@ -26,6 +26,8 @@ import numpy as np
 
 from nmpcb_common.geometry import Obstacle
 
+# Time step of a path walker's velocity, as a difference of its offsets [s].
+_VELOCITY_STEP = 1e-3
 # What a walker does at its path's end.
 AT_END = ('stop', 'loop', 'reverse')
 
@@ -104,6 +106,16 @@ class MovingObstacle:
         (x0, y0), (x1, y1) = route[leg - 1], route[leg]
         part = (walked - along[leg - 1]) / (along[leg] - along[leg - 1])
         return x0 + part * (x1 - x0), y0 + part * (y1 - y0)
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        """Return the velocity (2,) at time `t` [m/s]: zero before the delay and once stopped.
+
+        Along a path it is the displacement over the next millisecond (exact but within a
+        millisecond of the path's corners, where it blends the two legs).
+        """
+        if self.velocity is not None:
+            return self.velocity.copy() if t >= self.delay else np.zeros(2)
+        return (self.offset(t + _VELOCITY_STEP) - self.offset(t)) / _VELOCITY_STEP
 
     def at(self, t: float) -> Obstacle:
         """Return the shape where it is at time `t`."""

@@ -11,6 +11,11 @@ footprint. That stop is kept; a failed, late, non-finite or unsafe solve makes t
 after checking it again from the state the car is really in (else braking with a steering that
 the check finds clear). By induction the car always holds a checked way to stop, however many
 solves in a row are lost. Every fallback is counted by reason.
+
+Obstacles that move (an `ObstacleMotion`: velocities from perception's `obstacles/tracks`) are
+predicted at constant velocity: the OCP's halfspaces of a moving obstacle are translated along
+the horizon step by step, grown by its velocity's uncertainty, and every check (plan, certified
+stop, last command) takes each pose against the obstacles where they will be at that pose's time.
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon, wrap_angle
 from nmpcb_common.obstacles import ObstacleSet, PackedPolygons
+from nmpcb_common.tracks_cdr import ObstacleTracks
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.ocp import (
     FEASIBLE_STATUS,
@@ -88,6 +94,11 @@ def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray)
     return x + chord * np.cos(theta + half), y + chord * np.sin(theta + half), theta + 2 * half
 
 
+def arc_times(vehicle: VehicleParams, start_speed: float, arc: np.ndarray) -> np.ndarray:
+    """Return the seconds (T,) from the start of a `stopping_arc` to each of its states: braking is at the limit."""
+    return (abs(start_speed) - np.abs(arc[:, 2])) / vehicle.max_accel
+
+
 def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float) -> np.ndarray:
     """States (T, 4) of a stop at full braking with the steering held.
 
@@ -148,11 +159,12 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
 
 
 def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, steer: float, hold: float,
-                      spacing: float) -> np.ndarray:
-    """States (T, 4) of the car if the command (speed, steer) is the last it gets.
+                      spacing: float) -> Tuple[np.ndarray, np.ndarray]:
+    """States (T, 4) of the car if the command (speed, steer) is the last it gets, and their times (T,).
 
     The car tracks the speed within the acceleration limit for `hold` seconds (the driver's
-    watchdog), then brakes fully with the steering held, to standstill.
+    watchdog), then brakes fully with the steering held, to standstill; the times are seconds
+    from `state`.
     """
     v0 = float(state[2])
     accel = math.copysign(vehicle.max_accel, speed - v0)
@@ -165,7 +177,38 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
     x, y, theta = _along_arc(state, steer, vehicle.wheelbase, s)
     held = np.column_stack([x, y, v0 + accel * ramp, theta])
     end = held[-1] if len(held) else np.asarray(state[:4], dtype=float)
-    return np.vstack([held, stopping_arc(vehicle, end, steer, spacing)])
+    arc = stopping_arc(vehicle, end, steer, spacing)
+    return np.vstack([held, arc]), np.concatenate([t, (t[-1] if len(t) else 0.0) + arc_times(vehicle, end[2], arc)])
+
+
+@dataclass(frozen=True)
+class ObstacleMotion:
+    """How the obstacles of one step move, as estimated at `time` (their scan's stamp) [s].
+
+    `velocities` (n, 2) [m/s] and `spreads` (n,) [m/s], the standard deviation of each speed
+    estimate, line up with the obstacles; a static obstacle has zero velocity and spread.
+    """
+
+    velocities: np.ndarray
+    spreads: np.ndarray
+    time: float
+
+    @staticmethod
+    def of_tracks(tracks: ObstacleTracks, ids: Sequence, time: float) -> 'ObstacleMotion':
+        """Return the motion of obstacles `ids` (marker ids) from perception's tracks.
+
+        Only a track judged moving gives its obstacle a velocity: a static object's estimate is
+        noise about zero. The spread is the square root of the velocity covariance's largest
+        eigenvalue (the worst direction).
+        """
+        moving = np.asarray(tracks.moving, dtype=bool)
+        row = {int(i): k for k, i in enumerate(np.asarray(tracks.ids)[moving])}
+        velocities = np.asarray(tracks.velocities, dtype=float)[moving]
+        spreads = np.sqrt(np.maximum(np.linalg.eigvalsh(np.asarray(tracks.covariances, dtype=float)[moving])
+                                     [:, -1], 0.0)) if moving.any() else np.zeros(0)
+        found = [row.get(int(i), -1) for i in ids]
+        return ObstacleMotion(np.array([velocities[k] if k >= 0 else (0.0, 0.0) for k in found]).reshape(-1, 2),
+                              np.array([spreads[k] if k >= 0 else 0.0 for k in found]), time)
 
 
 @dataclass(frozen=True)
@@ -186,7 +229,8 @@ class MpcController:
     state [x, y, v, theta] of the rear-axle centre, reference (N+1, 4) [x, y, v, theta] at
     now + k dt (see Plan.sample), obstacles a sequence of ConvexPolygon / Circle (ids: stable
     keys for them, so that their dual variables carry over between steps; default: the objects'
-    identities), now in seconds.
+    identities), now in seconds; `motion` (an ObstacleMotion) says how they move (default: all
+    static).
     """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams):
@@ -197,12 +241,28 @@ class MpcController:
         self.inclusion_radius = effective_inclusion_radius(params, vehicle)
         # Plans and stops are checked against every obstacle they can reach, in the OCP or not.
         self.check_radius = max(self.inclusion_radius, stop_reach(params, vehicle))
+        # The farthest ahead any checked pose lies [s]: the horizon, or the last command held
+        # and a stop from top speed. A moving obstacle comes this much nearer meanwhile.
+        self.prediction_time = max(params.horizon * params.dt, params.driver_timeout
+                                   + vehicle.max_speed / vehicle.max_accel + params.prediction_stand_time)
+        # The times after a stop's end at which the standing car is checked against moving obstacles.
+        self._stand_times = params.dt * np.arange(1, math.ceil(params.prediction_stand_time / params.dt - 1e-9) + 1)
+        self._plan_times = params.dt * np.arange(1, params.horizon + 1)
         self.fallbacks: Counter = Counter()
         self.solve_failures: Counter = Counter()
         self.accepted_unconverged = 0      # solves used as feasible though not converged
+        # Solves used although a moving obstacle left no stop clear, not even braking at once.
+        self.stops_past_moving = 0
         self._obstacles = ObstacleSet(params.circle_sides)
         self._packed = self._obstacles.packed
+        self._still(0)
         self.reset()
+
+    def _still(self, n: int) -> None:
+        """Take the n obstacles of this step as static."""
+        self._velocity, self._spread = np.zeros((n, 2)), np.zeros(n)
+        self._moving = np.zeros(n, dtype=bool)
+        self._age = 0.0
 
     def reset(self) -> None:
         self._last: Optional[Solution] = None       # latest converged solution: the warm start
@@ -216,14 +276,30 @@ class MpcController:
 
     # --- obstacles ----------------------------------------------------------------------
 
-    def _pack(self, obstacles, ids) -> PackedPolygons:
+    def _pack(self, obstacles, ids, motion: Optional['ObstacleMotion'] = None, now: float = 0.0) -> PackedPolygons:
+        """Pack the obstacles, each moved on to where it is predicted `now`, and keep their motion."""
+        self._still(len(obstacles))
+        if motion is not None and self.params.predict_obstacles:
+            self._velocity = np.asarray(motion.velocities, dtype=float).reshape(len(obstacles), 2)
+            self._spread = np.asarray(motion.spreads, dtype=float).reshape(len(obstacles))
+            self._moving = np.any(self._velocity != 0, axis=1)
+            # A stamp from another clock (or the future) must not throw the obstacles far off.
+            self._age = min(max(now - motion.time, 0.0), self.prediction_time)
+            if self._moving.any():
+                obstacles = [o.translated(v * self._age) if m else o
+                             for o, v, m in zip(obstacles, self._velocity, self._moving)]
         self._packed = self._obstacles.update(obstacles, ids)
         return self._packed
+
+    def _growth(self, spread, times: np.ndarray) -> np.ndarray:
+        """Return how much a moving obstacle's margin has grown (T,) at `times` from now: its speed's uncertainty."""
+        p = self.params
+        return np.minimum(p.prediction_margin_gain * spread * (self._age + np.asarray(times)), p.prediction_margin_cap)
 
     def _in_range(self, centres, packed: PackedPolygons, ids, ahead=None) -> Tuple[List[tuple], np.ndarray]:
         """Every obstacle within the inclusion radius, most relevant first, and those within reach of a stop.
 
-        The first is a list of (distance, key, polygon, disc distances) of every obstacle within
+        The first is a list of (distance, key, polygon, disc distances, index) of every obstacle within
         the inclusion radius of the car's cover discs `centres`, the most relevant first; the
         second the indices of the polygons within reach of a stop, which every plan and stop is
         checked against.
@@ -238,12 +314,20 @@ class MpcController:
             return [], np.zeros(0, dtype=int)
         disc = packed.signed_distance(centres)                          # (n, D)
         gap = disc.min(axis=1) - self.cover.radius
-        near = np.flatnonzero(gap <= self.inclusion_radius)
-        checked = np.flatnonzero(gap <= self.check_radius)
+        # A moving obstacle may come nearer by as much as it walks while any checked pose lies ahead.
+        reach = gap - np.hypot(*self._velocity.T) * self.prediction_time - self._growth(self._spread, 0.0) * \
+            self._moving
+        near = np.flatnonzero(reach <= self.inclusion_radius)
+        checked = np.flatnonzero(reach <= self.check_radius)
         rank = gap if ahead is None or not len(near) else np.full(len(gap), np.inf)
         if ahead is not None and len(near):
             rank[near] = packed.signed_distance(ahead.reshape(-1, 2), near).min(axis=1)
-        return [(gap[i], ids[i], packed.polygons[i], disc[i])
+            steps = self.params.dt * np.arange(len(ahead))
+            for i in near[self._moving[near]]:
+                # Nearness to where it will be at each step: the discs moved back by its travel.
+                relative = ahead - (steps[:, None] * self._velocity[i])[:, None, :]
+                rank[i] = packed.signed_distance(relative.reshape(-1, 2), np.array([i])).min()
+        return [(gap[i], ids[i], packed.polygons[i], disc[i], i)
                 for i in near[np.argsort(rank[near], kind='stable')]], checked
 
     def _facets(self, poly: ConvexPolygon, points: np.ndarray) -> np.ndarray:
@@ -258,19 +342,22 @@ class MpcController:
     # --- the step -----------------------------------------------------------------------
 
     def step(self, state, reference, obstacles: Sequence, now: float, ids: Optional[Sequence] = None,
-             state_time: Optional[float] = None, deadline: Optional[float] = None) -> ControlOutput:
+             state_time: Optional[float] = None, deadline: Optional[float] = None,
+             motion: Optional[ObstacleMotion] = None) -> ControlOutput:
         """Compute one step's ControlOutput.
 
         `now`: when the command takes effect (the reference starts there); `state_time`: when
         the state was measured (default `now`), the state is predicted to `now` over the commands
-        in flight; `deadline`: this step's solve budget in seconds (default params.deadline).
+        in flight; `deadline`: this step's solve budget in seconds (default params.deadline);
+        `motion`: the obstacles' velocities (default, or with predict_obstacles false: static).
         """
         p, veh = self.params, self.vehicle
         state = np.asarray(state, dtype=float).reshape(4)
         reference = np.asarray(reference, dtype=float).reshape(p.horizon + 1, 4)
         ids = [id(o) for o in obstacles] if ids is None else list(ids)
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(reference)) and math.isfinite(now)):
-            checked = self._in_range(self.cover.centres(np.nan_to_num(state)), self._pack(obstacles, ids), ids)[1]
+            checked = self._in_range(self.cover.centres(np.nan_to_num(state)),
+                                     self._pack(obstacles, ids, motion, now if math.isfinite(now) else 0.0), ids)[1]
             return self._fallback(np.nan_to_num(state), now, 'nan_input', checked, allow_plan=False)
         if state_time is not None and state_time < now:
             state = predict_state(veh, state, state_time, now, self._commands)
@@ -280,32 +367,38 @@ class MpcController:
 
         guess = self._guess(state, reference, now)
         ahead = self.cover.centres(guess)                               # (N+1, D, 2)
-        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids), ids, ahead=ahead)
+        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids, motion, now), ids,
+                                         ahead=ahead)
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
         previous = {key: s for s, key in enumerate(self._slot_ids)}
         ordered = sorted(in_range, key=lambda item: previous.get(item[1], len(previous) + item[0]))
-        K, S = problem.K, problem.S
+        K, S, Nc = problem.K, problem.S, p.cbf_horizon
         A = np.zeros((K, S, 2))
-        b = np.full((K, S), PAD_OFFSET)
+        b = np.full((K, Nc + 1, S), PAD_OFFSET)
         slot_source = np.full(K, -1)
         facet_source = np.full((K, S), -1)
         facets_now = []
-        look = ahead[1:p.cbf_horizon + 1].reshape(-1, 2)
-        for s, (_, key, poly, _) in enumerate(ordered):
+        times = p.dt * np.arange(Nc + 1)
+        for s, (_, key, poly, _, i) in enumerate(ordered):
+            # Where the obstacle will be at each step (static: where it is), grown by its
+            # velocity's uncertainty; the facets kept are those facing the discs relative to it.
+            travel = times[:, None] * self._velocity[i]                          # (Nc + 1, 2)
+            look = (ahead[1:Nc + 1] - travel[1:, None, :]).reshape(-1, 2)
             facets = self._facets(poly, look)
             facets_now.append(facets)
             A[s, :len(facets)] = poly.A[facets]
-            b[s, :len(facets)] = poly.b[facets]
+            b[s, :, :len(facets)] = poly.b[facets] + travel @ poly.A[facets].T + \
+                self._growth(self._spread[i], times)[:, None]
             t = previous.get(key, -1)
             if t >= 0 and self._last is not None:
                 slot_source[s] = t
                 old = self._slot_facets[t]
                 position = {f: i for i, f in enumerate(old)}
                 facet_source[s, :len(facets)] = [position.get(f, -1) for f in facets]
-        polygons = [poly for _, _, poly, _ in ordered]
-        disc = np.array([d for *_, d in ordered]).reshape(-1, len(self.cover.offsets))
+        polygons = [poly for _, _, poly, _, _ in ordered]
+        disc = np.array([d for _, _, _, d, _ in ordered]).reshape(-1, len(self.cover.offsets))
         h = problem.block.distances(state, polygons, disc)
         warm = problem.warm_start(state, self._previous_input, guess, A, b,
                                   self._last if self._plan_age(now) is not None else None,
@@ -325,7 +418,7 @@ class MpcController:
             # drive): else, after a few lost solves, every solve starts cold, takes longer, and
             # is lost too, and the car stays braked.
             self._last, self._last_time = sol, now
-            self._slot_ids = [key for _, key, _, _ in ordered]
+            self._slot_ids = [key for _, key, _, _, _ in ordered]
             self._slot_facets = facets_now
         if reason:
             self.solve_failures[reason] += 1
@@ -379,21 +472,47 @@ class MpcController:
         longest = min(p.fallback_steps + 1, p.horizon)
         steer = float(sol.inputs[longest - 1, 1])
         arc = stopping_arc(veh, sol.states[longest], steer, p.stop_check_spacing)
-        last = self._last_command_stop(state, sol.inputs[0])
+        arc_time = self._plan_times[longest - 1] + arc_times(veh, sol.states[longest, 2], arc)
+        last, last_time = self._last_command_stop(state, sol.inputs[0])
         plan = sol.states[1:]
         margins = np.concatenate([np.full(len(plan), PLAN_CHECK_SLACK), np.full(len(arc) + len(last), p.stop_margin)])
-        if clear_of(veh, np.vstack([plan, arc, last]), self._packed, checked, margins):
+        if self._clear(np.vstack([plan, arc, last]), np.concatenate([self._plan_times, arc_time, last_time]),
+                       checked, margins):
             return '', CertifiedStop(now, sol.inputs[:longest].copy(), steer)
-        if not clear_of(veh, plan, self._packed, checked):
+        if not self._clear(plan, self._plan_times, checked):
             return 'unsafe_plan', None
-        stop = self._certify(sol, checked, now)
+        reason, stop = self._stops(sol, state, checked, now, moving=True)
+        if reason and self._moving[checked].any() and not self._brakes_clear(state, checked):
+            # A moving obstacle that leaves no stop clear, braking now included (one walking at
+            # the car), is no reason to brake: the plan keeps its margin from where the obstacle
+            # walks, so it is the better way; its stops are certified against the rest.
+            reason, stop = self._stops(sol, state, checked, now, moving=False)
+            self.stops_past_moving += not reason
+        return reason, stop
+
+    def _stops(self, sol: Solution, state: np.ndarray, checked: np.ndarray, now: float,
+               moving: bool) -> Tuple[str, Optional[CertifiedStop]]:
+        """('', the longest certified stop) when the plan leaves one and its first command a clear last stop.
+
+        Else (why not, None); `moving`: whether the moving obstacles count.
+        """
+        stop = self._certify(sol, checked, now, moving)
         if stop is None:
             return 'no_safe_stop', None
-        if not self._survives_as_last(state, sol.inputs[0], checked):
+        if not self._survives_as_last(state, sol.inputs[0], checked, moving):
             return 'unsafe_if_last', None
         return '', stop
 
-    def _certify(self, sol: Solution, checked: np.ndarray, now: float) -> Optional[CertifiedStop]:
+    def _brakes_clear(self, state: np.ndarray, checked: np.ndarray) -> bool:
+        """Whether braking now, with the steering the car has (what a fallback does), is a clear way out.
+
+        It must stop clear and then stand clear for prediction_stand_time: a car that stops in
+        a walker's way is struck there.
+        """
+        arc = stopping_arc(self.vehicle, state, float(self._previous_input[1]), self.params.stop_check_spacing)
+        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self.params.stop_margin, stand=True)
+
+    def _certify(self, sol: Solution, checked: np.ndarray, now: float, moving: bool = True) -> Optional[CertifiedStop]:
         """Return the longest certified stop the plan leaves; None when it leaves no way to stop.
 
         The stop is its first j inputs (the committed one and up to fallback_steps more), then
@@ -403,20 +522,54 @@ class MpcController:
         for j in range(min(p.fallback_steps + 1, p.horizon), 0, -1):
             steer = float(sol.inputs[j - 1, 1])
             arc = stopping_arc(self.vehicle, sol.states[j], steer, p.stop_check_spacing)
-            if clear_of(self.vehicle, arc, self._packed, checked, p.stop_margin):
+            if self._clear(arc, self._plan_times[j - 1] + arc_times(self.vehicle, sol.states[j, 2], arc), checked,
+                           p.stop_margin, moving):
                 return CertifiedStop(now, sol.inputs[:j].copy(), steer)
         return None
 
-    def _last_command_stop(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """States (T, 4) of the car if the command of input u is the last it gets."""
+    def _last_command_stop(self, state: np.ndarray, u: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """States (T, 4) of the car if the command of input u is the last it gets, and their times from now."""
         p = self.params
         speed, steer = self._setpoint(u, state)
         return last_command_stop(self.vehicle, state, speed, steer, p.driver_timeout, p.stop_check_spacing)
 
-    def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray) -> bool:
+    def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray, moving: bool = True) -> bool:
         """Whether the command of input u leaves a clear stop even if no command follows it."""
-        return clear_of(self.vehicle, self._last_command_stop(state, u), self._packed, checked,
-                        self.params.stop_margin)
+        return self._clear(*self._last_command_stop(state, u), checked, self.params.stop_margin, moving)
+
+    def _clear(self, states: np.ndarray, times: np.ndarray, checked: np.ndarray, margin=PLAN_CHECK_SLACK,
+               moving_too: bool = True, stand: bool = False) -> bool:
+        """Whether the true footprint at each state (T, >=4) keeps `margin` from the obstacles `checked`.
+
+        Each pose is taken against the obstacles where they are predicted at its time (`times`
+        (T,), seconds from now), a moving one's margin grown by its velocity's uncertainty.
+        `moving_too` false leaves the moving obstacles out; with `stand`, a pose at standstill
+        (a stop's end) stays for prediction_stand_time more, where no moving one may reach it.
+        """
+        moving = checked[self._moving[checked]]
+        if not clear_of(self.vehicle, states, self._packed, checked[~self._moving[checked]], margin):
+            return False
+        if not moving_too or not len(moving) or not len(states):
+            return True
+        states, times = np.asarray(states), np.asarray(times)
+        margin = np.broadcast_to(np.asarray(margin, dtype=float), (len(states),))
+        standing = np.flatnonzero(states[:, 2] == 0.0) if stand else np.zeros(0, dtype=int)
+        if len(standing) and len(self._stand_times):
+            stay = np.repeat(standing, len(self._stand_times))
+            states = np.vstack([states, states[stay]])
+            times = np.concatenate([times, times[stay] + np.tile(self._stand_times, len(standing))])
+            margin = np.concatenate([margin, margin[stay]])
+        corners = footprint_corners(self.vehicle, states)
+        # One test per motion: the pieces of one object share theirs. An obstacle moved by d
+        # touches the rectangle just when the rectangle moved by -d touches the obstacle.
+        motions, group = np.unique(np.column_stack([self._velocity[moving], self._spread[moving]]), axis=0,
+                                   return_inverse=True)
+        for g, (vx, vy, spread) in enumerate(motions):
+            shift = times[:, None] * np.array([vx, vy])
+            if self._packed.touches(corners - shift[:, None, :], moving[group.ravel() == g],
+                                    margin + self._growth(spread, times)).any():
+                return False
+        return True
 
     def _setpoint(self, u: np.ndarray, state: np.ndarray) -> Tuple[float, float]:
         """(speed, steer) that cmd_vel carries for input u = [a, delta] from `state`."""
@@ -442,8 +595,9 @@ class MpcController:
             if len(rest):
                 horizon = rollout(veh, state, rest, p.horizon, stop.steer_hold, p.dt)
                 tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing)
-                if (clear_of(veh, horizon[1:len(rest) + 1], self._packed, checked)
-                        and clear_of(veh, tail, self._packed, checked, p.stop_margin)
+                tail_time = self._plan_times[len(rest) - 1] + arc_times(veh, horizon[len(rest), 2], tail)
+                if (self._clear(horizon[1:len(rest) + 1], self._plan_times[:len(rest)], checked)
+                        and self._clear(tail, tail_time, checked, p.stop_margin)
                         and self._survives_as_last(state, rest[0], checked)):
                     return self._command(rest[0], state, horizon, status or reason, solve_time,
                                          iterations, reason, obstacles, now)
@@ -455,8 +609,8 @@ class MpcController:
         # Braking commands carry standstill as the speed, and cmd_vel no steering at standstill:
         # the car keeps the steering it has, so its stop is checked with that one.
         steer = float(self._previous_input[1])
-        if not clear_of(veh, stopping_arc(veh, state, steer, p.stop_check_spacing), self._packed, checked,
-                        p.stop_margin):
+        arc = stopping_arc(veh, state, steer, p.stop_check_spacing)
+        if not self._clear(arc, arc_times(veh, state[2], arc), checked, p.stop_margin):
             self.fallbacks['no_clear_stop'] += 1
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)

@@ -3,7 +3,9 @@
 A thin shell around `MpcController`: converts messages, declares parameters, runs the timer.
 It brakes (zero speed) while odometry is stale or no plan has come, and holds still at the goal.
 Each command is computed for the time it will take effect (timer + command_latency), from the
-odometry predicted over its age and the commands in flight.
+odometry predicted over its age and the commands in flight. The obstacles' velocities come from
+`obstacles/tracks`, paired with the obstacle set by stamp; without tracks of that stamp, or
+with tracks older than `tracks_timeout`, every obstacle is taken as static (counted).
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool
 
 from nmpcb_common.cdr import decode_path, encode_path
@@ -29,8 +32,9 @@ from nmpcb_common.node import (
 )
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
+from nmpcb_common.tracks_cdr import ObstacleTracks, decode_tracks
 from nmpcb_common.vehicle import VehicleParams
-from nmpcb_controller.controller import ControlOutput, MpcController
+from nmpcb_controller.controller import ControlOutput, MpcController, ObstacleMotion
 from nmpcb_controller.ocp import MpcParams
 
 try:    # ackermann_msgs is not everywhere (not in the PyPI wheels); `drive` only where it is
@@ -49,6 +53,8 @@ class ControllerNodeParams:
                                      'for this long (a late or lost scan); over one control period, so that the '
                                      'timer never takes the steps from the scans')
     odom_timeout: float = param(0.3, 's', 'odometry older than this: brake')
+    tracks_timeout: float = param(0.3, 's', 'obstacles/tracks older than this, or none with the obstacles\' stamp: '
+                                  'every obstacle is taken as static (counted tracks_stale, tracks_missing)')
     command_latency: float = param(0.02, 's',
                                    'from the timer to the command taking effect (compute + transport); the state is '
                                    'predicted to then')
@@ -62,8 +68,8 @@ class ControllerNodeParams:
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
                 and 0 <= self.command_latency < 1.0 / self.control_rate
-                and self.obstacles_timeout > 1.0 / self.control_rate):
-            raise ValueError('control_rate and odom_timeout must be positive, goal_tolerance >= 0, '
+                and self.obstacles_timeout > 1.0 / self.control_rate and self.tracks_timeout > 0):
+            raise ValueError('control_rate, odom_timeout and tracks_timeout must be positive, goal_tolerance >= 0, '
                              'command_latency in [0, 1 / control_rate), obstacles_timeout > 1 / control_rate')
 
 
@@ -95,6 +101,9 @@ class ControllerNode(LifecycleNode):
         self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
         self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles)
         self.create_subscription(Path, 'plan', self._on_plan, LATEST_QOS, raw=True)
+        self._tracks: Optional[ObstacleTracks] = None
+        if self.mpc_params.predict_obstacles:
+            self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', LATEST_QOS)
         self.local_plan_pub = self.create_publisher(Path, 'local_plan', RELIABLE_QOS)
@@ -160,6 +169,25 @@ class ControllerNode(LifecycleNode):
             return
         self._plan = plan
 
+    def _on_tracks(self, data: bytes) -> None:
+        tracks = self.diag.decoded(decode_tracks, data, 'tracks_malformed', 'obstacles/tracks')
+        if tracks is not None:
+            self._tracks = tracks
+
+    def _motion(self, now: float) -> Optional[ObstacleMotion]:
+        """Return the motion of the obstacle set from the tracks of its scan; None (all static) without."""
+        stamp = self.inputs.obstacles_stamp
+        if not self.mpc_params.predict_obstacles or stamp is None or not self.inputs.ids:
+            return None
+        if self._tracks is None or self._tracks.stamp != stamp:
+            self.diag.count('tracks_missing')
+            return None
+        time = stamp[0] + stamp[1] * 1e-9
+        if now - time > self.p.tracks_timeout:
+            self.diag.count('tracks_stale')
+            return None
+        return ObstacleMotion.of_tracks(self._tracks, self.inputs.ids, time)
+
     def _on_obstacles(self) -> None:
         # A set right after a timer step (a late scan) waits for the next one: at most one
         # step per half period, so the rate stays the control rate.
@@ -195,7 +223,7 @@ class ControllerNode(LifecycleNode):
         applies = now + self.p.command_latency
         reference = self._plan.sample(applies, p.horizon, p.dt)
         out = self.controller.step(state, reference, self.inputs.polygons, applies, self.inputs.ids,
-                                   state_time=self.inputs.state_time)
+                                   state_time=self.inputs.state_time, motion=self._motion(now))
         self._publish(out.speed, out.yaw_rate, out.steer, out.accel)
         self._publish_local_plan(out)
         self._report(out)
@@ -234,6 +262,7 @@ class ControllerNode(LifecycleNode):
         d.set('solver_status', out.status)
         d.set('obstacles_in_ocp', out.obstacles)
         d.set('accepted_unconverged', self.controller.accepted_unconverged)
+        d.set('stops_past_moving', self.controller.stops_past_moving)
         for reason, n in self.controller.fallbacks.items():
             d.set(f'fallback_{reason}', n)
         d.count('steps')

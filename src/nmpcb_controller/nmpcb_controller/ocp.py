@@ -94,6 +94,19 @@ class MpcParams:
     stop_margin: float = param(0.1, 'm',
                                'clearance of the true footprint that the braking part of a certified stop keeps')
     stop_check_spacing: float = param(0.1, 'm', 'travel between checked poses of a stop')
+    predict_obstacles: bool = param(True, '',
+                                    'moving obstacles (a velocity from obstacles/tracks) are predicted along the '
+                                    'horizon and the stop checks, their margin growing with the velocity\'s '
+                                    'uncertainty; false = every obstacle stays where it was seen')
+    prediction_margin_gain: float = param(1.0, '',
+                                          "standard deviations of a moving obstacle's speed estimate by which its "
+                                          'margin grows per second of prediction')
+    prediction_margin_cap: float = param(0.3, 'm', 'most a moving obstacle\'s margin grows by')
+    prediction_stand_time: float = param(2.0, 's',
+                                         'a solve whose stops a moving obstacle reaches is refused for braking only if '
+                                         'the braking car then stands clear of them this long (one that stops in a '
+                                         "walker's way is struck there); else it is used, its stops certified against "
+                                         'the rest')
     driver_timeout: float = param(0.2, 's',
                                   "the driver's cmd_vel watchdog: every command must leave a clear stop even if it is "
                                   'the last (the car holds it this long, then brakes); 0 = trust the next command to '
@@ -114,9 +127,10 @@ class MpcParams:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
         if min(self.clearance_margin, self.cover_tolerance, self.inclusion_radius, self.stop_margin,
-               self.feasible_tolerance, self.driver_timeout) < 0:
-            raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, feasible_tolerance and '
-                             'driver_timeout must not be negative')
+               self.feasible_tolerance, self.driver_timeout, self.prediction_margin_gain,
+               self.prediction_margin_cap, self.prediction_stand_time) < 0:
+            raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, feasible_tolerance, '
+                             'driver_timeout and the prediction_* parameters must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
@@ -186,9 +200,10 @@ class MpcProblem:
     """The OCP for one formulation and solver with `slots` obstacle slots, built once.
 
     `solve(state, previous_input, reference, A, b, h, warm)`: state [x, y, v, theta], previous
-    input [a, delta], reference (N+1, 4) of [x, y, v, theta], halfspaces A (K, S, 2), b (K, S)
-    of the K slots, h (K, D) the exact distances at the current state (see `distances`), warm the
-    (w, lam_g, lam_x) of `warm_start`.
+    input [a, delta], reference (N+1, 4) of [x, y, v, theta], halfspaces A (K, S, 2) of the K
+    slots with their offsets b (K, N_CBF + 1, S) at each step 0..N_CBF (where each obstacle is
+    predicted to be then, grown by its uncertainty), h (K, D) the exact distances at the current
+    state (see `distances`), warm the (w, lam_g, lam_x) of `warm_start`.
     """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams, slots: int):
@@ -210,9 +225,12 @@ class MpcProblem:
         u_prev = ca.SX.sym('u_prev', 2)
         ref = ca.SX.sym('ref', 4, N + 1)
         A = ca.SX.sym('A', K * S, 2)
-        b = ca.SX.sym('b', K * S)
+        # One offset per halfspace and step 0..N_CBF: an obstacle that moves translates its
+        # halfspaces (b + A d) and one whose velocity is uncertain grows (b + growth) along the
+        # horizon; a static one has the same b at every step.
+        b = ca.SX.sym('b', K * S, Nc + 1)
         h = ca.SX.sym('h', K * D)
-        params = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(A), b, h)
+        params = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(A), ca.vec(b), h)
 
         w, lbw, ubw = [], [], []
         g, lbg, ubg = [], [], []
@@ -367,7 +385,8 @@ class MpcProblem:
         With `prev` (and a warm-starting solver): its primal and multipliers shifted one stage;
         slot s takes the old slot slot_source[s] and its facets facet_source[s] (-1: new). New
         slots start from feasible duals at the `guess` states (N+1, 4): weight 1 on the facet
-        facing each point. Without: a cold start along the guess, at the current speed.
+        facing each point. Without: a cold start along the guess, at the current speed. A (K, S,
+        2) and b (K, N_CBF + 1, S) are the halfspaces of `solve`.
         """
         lay, glay = self.layout.index, self.glayout.index
         w = np.zeros(self.layout.size)
@@ -415,8 +434,9 @@ class MpcProblem:
         self.block.initial_duals(w, lay, self.layout.stages, slot, states, A, b)
 
     def solve(self, state, previous_input, reference, A, b, h, warm) -> Solution:
+        # b (K, N_CBF + 1, S) as the column-major (K S, N_CBF + 1) parameter: step by step.
         p = np.concatenate([state, previous_input, reference.ravel(),
-                            A.reshape(-1, 2).ravel(order='F'), b.ravel(), h.ravel()])
+                            A.reshape(-1, 2).ravel(order='F'), b.transpose(1, 0, 2).ravel(), h.ravel()])
         self._in['p'][:], self._in['x0'][:], self._in['lam_g0'][:], self._in['lam_x0'][:] = p, *warm
         start = time.perf_counter()
         self._run()

@@ -3,9 +3,9 @@
 Each control step: the planner (`planner.plan(state, goal, obstacles, t)`, see Planner) gives a
 time-parametrised reference (every `replan_every` steps), the controller gets the sim's
 odometry (the true state, unless a perturbation makes it drift) and the scenario's true
-obstacles (as in the paper's simulation; its walkers where they are at that moment, with no
-prediction of their motion) or, with a `SimulatedPerception`, the polygons the perception core
-makes of a simulated scan, and its (speed, yaw rate) goes through
+obstacles (as in the paper's simulation; its walkers where they are at that moment, with their
+true velocities) or, with a `SimulatedPerception`, the polygons the perception core makes of a
+simulated scan with the velocities its tracker estimates, and its (speed, yaw rate) goes through
 `Simulator.command`, exactly what cmd_vel would carry. `perturbation` makes the car and its
 LiDAR less kind, as the same parameters do in the graph's simulator (nmpcb_sim.perturbations).
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import CommandRejected, VehicleParams
-from nmpcb_controller.controller import MpcController
+from nmpcb_controller.controller import MpcController, ObstacleMotion
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanToPolygons
 from nmpcb_planner.recovery import UNREACHABLE
@@ -52,7 +52,7 @@ class SimulatedPerception:
 
     Each control step, a scan of the simulated LiDAR at the car's true pose goes through the
     perception core with the car's odometry (what the node graph does at the scan rate). Call
-    with the Simulator; returns (polygons, their stable ids).
+    with the Simulator; returns (polygons, their stable ids, their motion as its tracks give it).
     """
 
     def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0,
@@ -60,12 +60,20 @@ class SimulatedPerception:
         self.lidar = Lidar(lidar, np.random.default_rng(seed), perturbation)
         self.core = ScanToPolygons(perception)
 
-    def __call__(self, sim: Simulator) -> Tuple[list, list]:
+    def __call__(self, sim: Simulator) -> Tuple[list, list, ObstacleMotion]:
         x, y, _, theta = sim.odometry
         self.core.add_odometry(sim.time, x, y, theta)
         scan = self.lidar.scan_data(sim.state[[0, 1, 3]], sim.obstacles, sim.time)
         result = self.core.process(scan)
-        return [o.polygon for o in result.obstacles], [o.id for o in result.obstacles]
+        ids = [o.id for o in result.obstacles]
+        return [o.polygon for o in result.obstacles], ids, ObstacleMotion.of_tracks(result.tracks, ids, scan.stamp)
+
+
+def true_motion(sim: Simulator) -> ObstacleMotion:
+    """Return the true motion of `sim.obstacles`: the static ones still, the walkers at their velocity, exactly."""
+    walkers = sim.moving_velocities()
+    velocities = np.vstack([np.zeros((len(sim.scenario.obstacles), 2)), walkers])
+    return ObstacleMotion(velocities, np.zeros(len(velocities)), sim.time)
 
 
 @dataclass
@@ -130,7 +138,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
                 break
             continue
         now = sim.time
-        obstacles, ids = perception(sim) if perception else (sim.obstacles, None)
+        obstacles, ids, motion = perception(sim) if perception else (sim.obstacles, None, true_motion(sim))
         if plan is None or step % replan_every == 0:
             start = time.perf_counter()
             planned = planner.plan(sim.odometry, scenario.goal, obstacles, now)
@@ -141,7 +149,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         ref = plan.sample(applies, steps, dt)
         start = time.perf_counter()
         out = controller.step(sim.odometry, ref, obstacles, applies, ids=ids, state_time=now,
-                              deadline=0.0 if step in deadline_trips else None)
+                              deadline=0.0 if step in deadline_trips else None, motion=motion)
         record.controller_ms.append((time.perf_counter() - start) * 1e3)
         record.solve_ms.append(out.solve_time * 1e3)
         record.iterations.append(out.iterations)

@@ -100,10 +100,11 @@ class PerceptionNode(Node):
     def _publish(self, msg: LaserScan, result: ScanResult) -> None:
         frame = self.params.odom_frame
         stamp = msg.header.stamp
-        self._markers.publish(encode_obstacles([(o.id, o) for o in result.obstacles], stamp.sec, stamp.nanosec,
-                                               frame, self.params.marker_line_width))
+        # The tracks go first: the controller steps as the obstacles arrive, and pairs them by stamp.
         if self._tracks is not None:
             self._tracks.publish(encode_tracks(result.tracks, stamp.sec, stamp.nanosec, frame))
+        self._markers.publish(encode_obstacles([(o.id, o) for o in result.obstacles], stamp.sec, stamp.nanosec,
+                                               frame, self.params.marker_line_width))
         for obstacle in result.obstacles:
             self._polygons.publish(encode_polygon_instance(obstacle.id, obstacle.vertices, stamp.sec, stamp.nanosec,
                                                            frame))

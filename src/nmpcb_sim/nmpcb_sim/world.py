@@ -233,6 +233,11 @@ class Simulator:
         t = self.run_time
         return np.array([m.offset_xy(t) for m in self._moving]).reshape(-1, 2)
 
+    def moving_velocities(self) -> np.ndarray:
+        """Return each moving obstacle's true velocity (K, 2) at the run's time now [m/s]."""
+        t = self.run_time
+        return np.array([m.velocity_at(t) for m in self._moving]).reshape(-1, 2)
+
     @property
     def obstacles(self) -> list:
         """Return the true obstacles where they are now: the static ones, then the moving ones.

@@ -96,9 +96,10 @@ class ObstacleBlock:
         """Return the block's variables and constraints at step k.
 
         The variables come as the number of new entries, made with `var`; the constraints are
-        for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S), h (K columns) are the
-        OCP's parameters, omega (K columns) the relaxation of each slot's distances, Xk and Xprev the stage
-        states.
+        for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S, N_CBF + 1), h (K columns)
+        are the OCP's parameters, omega (K columns) the relaxation of each slot's distances, Xk and
+        Xprev the stage states. Column k of b holds the offsets of step k, where each obstacle is
+        predicted to be then (the same at every step for a static one).
         """
         raise NotImplementedError
 
@@ -114,5 +115,6 @@ class ObstacleBlock:
         """Set feasible starting values of the block's variables of a new slot in w.
 
         It is given the layout (`index[name]` (stages, K, ...) into w, `stages[name]` their
-        steps), the expected states (N+1, 4) and the slot's halfspaces A (S, 2), b (S).
+        steps), the expected states (N+1, 4) and the slot's halfspaces A (S, 2) with their offsets
+        b (N_CBF + 1, S) at each step.
         """

@@ -35,7 +35,7 @@ class Block(ObstacleBlock):
         decay = self.params.gamma ** k
         cbf, norm = [], []
         for i in range(K):
-            Ai, bi, li = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S], lam[i * S:(i + 1) * S]
+            Ai, bi, li = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S, k], lam[i * S:(i + 1) * S]
             for j in range(D):
                 c = point_on_axis(Xk, self.cover.offsets[j])
                 m = self.margins[j]
@@ -47,4 +47,4 @@ class Block(ObstacleBlock):
     def initial_duals(self, w, index, stages, slot, states, A, b):
         steps = stages['lam']
         centres = self.cover.centres(states[steps]).mean(axis=1)         # (steps, 2)
-        w[index['lam'][:, slot]] = np.eye(len(b))[facing_facets(centres, A, b)]
+        w[index['lam'][:, slot]] = np.eye(len(A))[facing_facets(centres, A, b[steps])]

@@ -42,7 +42,7 @@ class Block(ObstacleBlock):
         cbf, sep, norm = [], [], []
         m = self.margins[0]
         for i in range(K):
-            Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S]
+            Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S, k]
             li, mi = lam[i * S:(i + 1) * S], mu[i * 4:(i + 1) * 4]
             dist = -ca.dot(self._g, mi) + ca.dot(ca.mtimes(Ai, centre) - bi, li)
             cbf.append(dist - m - omega[i] * decay * (h[i] - m))
@@ -61,10 +61,10 @@ class Block(ObstacleBlock):
         th = states[steps, 3]
         heading = np.column_stack([np.cos(th), np.sin(th)])
         centre = states[steps, :2] + self._centre_offset * heading
-        facet = facing_facets(centre, A, b)
+        facet = facing_facets(centre, A, b[steps])
         # mu >= 0 on the rectangle's +x, +y, -x, -y faces with G^T mu = -R(theta)^T a_facet.
         a = A[facet]
         body = -np.column_stack([heading[:, 0] * a[:, 0] + heading[:, 1] * a[:, 1],
                                  -heading[:, 1] * a[:, 0] + heading[:, 0] * a[:, 1]])
         w[index['mu'][:, slot]] = np.column_stack([np.maximum(body, 0), np.maximum(-body, 0)])
-        w[index['lam'][:, slot]] = np.eye(len(b))[facet]
+        w[index['lam'][:, slot]] = np.eye(len(A))[facet]

@@ -31,10 +31,11 @@ class Block(ObstacleBlock):
         K, S, D = slots, facets, self.columns
         cbf = []
         for i in range(K):
-            Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S]
+            # Each side against the obstacle where it is predicted at that side's step.
+            Ai, bk, bp = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S, k], b[i * S:(i + 1) * S, k - 1]
             for j in range(D):
                 m = self.margins[j]
-                hk = self._smooth_distance(Ai, bi, point_on_axis(Xk, self.cover.offsets[j]))
-                hp = self._smooth_distance(Ai, bi, point_on_axis(Xprev, self.cover.offsets[j]))
+                hk = self._smooth_distance(Ai, bk, point_on_axis(Xk, self.cover.offsets[j]))
+                hp = self._smooth_distance(Ai, bp, point_on_axis(Xprev, self.cover.offsets[j]))
                 cbf.append(hk - m - omega[i * D + j] * self.params.gamma * (hp - m))
         return 0, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf)]
