@@ -50,6 +50,18 @@ time_limit: 50.0
 obstacles:
   - {type: circle, center: [18.0, 0.3], radius: 2.5}
 """
+# A walker on the way walking at the car, head-on: the car must pass beside it (or yield), and not
+# stop in its way, where it would be struck. In process and in the graph.
+HEAD_ON_WALKER = """
+name: head_on_walker
+bounds: [-10, -20, 60, 20]
+start: [0.0, 0.0, 0.0]
+goal: [40.0, 0.0, 0.0]
+goal_tolerance: 1.0
+time_limit: 50.0
+moving_obstacles:
+  - {type: circle, center: [30.0, 0.0], radius: 0.4, velocity: [-1.2, 0.0]}
+"""
 DEADLOCK_GOAL = np.array([40.0, 0.0, 0.0])
 _WALL = ConvexPolygon.rectangle(20.0, 0.0, 1.0, 16.0)
 BENT_WALL = [_WALL, ConvexPolygon.rectangle(17.0, 7.5, 6.0, 1.0), ConvexPolygon.rectangle(17.0, -7.5, 6.0, 1.0)]
