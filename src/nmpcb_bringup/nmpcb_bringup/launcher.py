@@ -50,6 +50,12 @@ def interrupted_by_signals(ignore: Callable[[], bool] = lambda: False):
     Whatever this process inherited: a process started in the background by a non-interactive
     shell inherits SIGINT as ignored, and Python then installs no handler for it.
     """
+    if threading.current_thread() is not threading.main_thread():
+        # Signals reach the main thread only (a bench job on a Dask worker's thread): that
+        # thread's owner stops the run.
+        yield
+        return
+
     def handler(signum, frame) -> None:
         if not ignore():
             raise KeyboardInterrupt

@@ -9,14 +9,19 @@ simulator's watchdog brakes, missed control cycles, scan-to-command latency (fro
 each node's CPU time per control cycle while the car drives, and its peak memory.
 
 `--cores LIST` pins every node of the graph to those cores (an embedded-class CPU budget);
-`--profile NAME` gives the simulator a profile's perturbations (config/profiles/).
+`--profile NAME` gives the simulator a profile's perturbations (config/profiles/); `--cluster
+ADDRESS` runs the jobs on a Dask cluster's workers (bench/jobs.py), one graph per worker
+process at a time, on loopback and on a domain no other graph of that machine holds.
 """
 from __future__ import annotations
 
+import fcntl
 import itertools
+import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import List, Optional, Sequence
+from typing import Iterator, List, Optional, Sequence
 
 import numpy as np
 
@@ -29,8 +34,9 @@ from nmpcb_sim.generators import FAMILIES, STATIC_FAMILIES
 
 QUICK_JOBS = (('square', 0), ('line', 0))
 DEFAULT_PAIR = ('neural_dubins', 'mdd1')
-# The run's domain: one of its own, so that nothing left of one run reaches the next.
-FIRST_DOMAIN, DOMAINS = 60, 40
+# The runs' ROS domains, clear of the test harness's (9, 10-49) and the bag tests' (70-78); all
+# below 101, where the ports of a domain stay under Linux's ephemeral range.
+FIRST_DOMAIN, DOMAINS = 50, 20
 # The robot's share of the graph: what perception, planner and controller cost together.
 # The end of the nodes' output kept with a failed run [characters].
 LOG_TAIL_CHARS = 3000
@@ -41,16 +47,42 @@ STACK = ('scan_to_polygons', 'neural_dubins_planner', 'dubins_planner', 'rda_pla
 _domains = itertools.count()
 
 
+@contextmanager
+def own_domain() -> Iterator[int]:
+    """Hold, for one run, a ROS domain id that no other graph run on this machine holds.
+
+    A lock file per id (flock: the kernel lets go with the process), so that graphs of
+    different workers, pools or sweeps on one machine never meet; each run starts the search
+    at the next id, so that nothing left of one run reaches the next.
+    """
+    locks = Path(tempfile.gettempdir()) / 'nmpcb-ros-domains'
+    locks.mkdir(exist_ok=True)
+    first = next(_domains)
+    for k in range(DOMAINS):
+        domain = FIRST_DOMAIN + (first + k) % DOMAINS
+        with open(locks / f'{domain}.lock', 'w') as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            yield domain
+            return
+    raise RuntimeError(f'every ROS domain of bench graph ({FIRST_DOMAIN}-{FIRST_DOMAIN + DOMAINS - 1}) '
+                       'is taken on this machine')
+
+
 def _run(job: tuple) -> dict:
     """One graph run: (planner, controller, family, seed, config, cores), then the profile where there is one."""
     planner, controller, family, seed, config, cores, *profiled = job
     profile = profiled[0] if profiled else None
     scenario = scenario_of(family, seed, config)
-    with tempfile.TemporaryDirectory(prefix='nmpcb-bench-graph-') as tmp:
+    # Whatever the shell that started a cluster's worker said: the domain is the run's own only on its machine.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    with tempfile.TemporaryDirectory(prefix='nmpcb-bench-graph-') as tmp, own_domain() as domain:
         out = Path(tmp)
         choice = GraphChoice(config=config_path(config), planner=planner, controller=controller,
                              record_dir=out / 'bag', profile=profile_path(profile) if profile else None)
-        summary = run_scenario(GraphRun(choice, scenario, out, domain_id=FIRST_DOMAIN + next(_domains) % DOMAINS,
+        summary = run_scenario(GraphRun(choice, scenario, out, domain_id=domain,
                                         cpus=tuple(cores) or None, quiet=True, plots=False))
         log = out / 'graph.log'
         log_tail = log.read_text(errors='replace')[-LOG_TAIL_CHARS:] if log.exists() else ''
@@ -107,8 +139,12 @@ def summarise(runs: List[dict]) -> dict:
 
 def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Sequence[str]] = None,
               cores: Optional[Sequence[int]] = None, journal: Optional[str] = None, config: str = 'sim_paper',
-              pairs: Optional[List[str]] = None, profile: Optional[str] = None) -> list:
-    """Rows per pair and family, runs one after another (each graph has the machine to itself)."""
+              pairs: Optional[List[str]] = None, profile: Optional[str] = None, cluster: Optional[str] = None) -> list:
+    """Rows per pair and family, runs one after another (each graph has the machine to itself).
+
+    With `cluster` (a Dask scheduler's address) the runs go to its workers instead, as many at
+    once as it has worker processes.
+    """
     chosen = [tuple(p.split('+')) for p in pairs] if pairs else [DEFAULT_PAIR]
     if quick:
         cases = list(QUICK_JOBS)
@@ -121,7 +157,7 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
     cores = tuple(cores or ())
     jobs = [with_profile((planner, controller, kind, seed, config, cores), profile)
             for planner, controller in chosen for kind, seed in cases]
-    runs = run_jobs(jobs, _run, 'bench graph', processes=1, journal=journal)
+    runs = run_jobs(jobs, _run, 'bench graph', processes=1, journal=journal, cluster=cluster)
     rows = []
     for planner, controller in chosen:
         for kind in dict.fromkeys(k for k, _ in cases):

@@ -1,9 +1,14 @@
-"""Benchmark jobs in parallel over the cores, one thread each, with progress, resumable.
+"""Benchmark jobs in parallel, one thread each, with progress, resumable: here or on a Dask cluster.
 
 `run_jobs(jobs, worker, label, journal=path)`: each job is a tuple of plain values and its
 result a JSON-able dict. With a journal, every finished job's result is appended to that JSONL
 file at once, and a later call with the same journal skips the jobs it already holds: an
 interrupted benchmark (Ctrl-C, a lost session) resumes where it stopped.
+
+The jobs run in a pool of local processes, or, given `cluster` (a Dask scheduler's address,
+`tcp://host:8786`), on that cluster's workers; either way the results come back to this process,
+which journals them as they arrive. Dask is imported only then: the local path and the robot
+never load it (docs/benchmarks.md, the engine: why Dask and not Ray).
 """
 from __future__ import annotations
 
@@ -12,14 +17,15 @@ import multiprocessing
 import os
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Iterator, List, Optional, Sequence, Tuple
 
 from nmpcb_common.progress import progress
 
 
 def one_thread() -> None:
-    """Worker initialiser: one thread for the numerical libraries, as the timings assume."""
+    """One thread for the numerical libraries, as the timings assume."""
     os.environ['OMP_NUM_THREADS'] = '1'
     if 'torch' in sys.modules:
         sys.modules['torch'].set_num_threads(1)
@@ -29,8 +35,8 @@ def _key(job: tuple) -> str:
     return json.dumps(list(job))
 
 
-def _journalled(journal: Optional[Path]) -> Dict[str, dict]:
-    done: Dict[str, dict] = {}
+def _journalled(journal: Optional[Path]) -> dict:
+    done: dict = {}
     if journal is None or not journal.exists():
         return done
     for line in journal.read_text().splitlines():
@@ -43,53 +49,76 @@ def _journalled(journal: Optional[Path]) -> Dict[str, dict]:
 
 
 def run_jobs(jobs: Sequence[tuple], worker: Callable[[tuple], dict], label: str,
-             processes: Optional[int] = None, journal: Optional[Path] = None) -> List[dict]:
-    """Return the results of `worker(job)` for every job (in completion order).
+             processes: Optional[int] = None, journal: Optional[Path] = None, cluster: Optional[str] = None,
+             receive: Optional[Callable[[tuple, dict], dict]] = None) -> List[dict]:
+    """Return the results of `worker(job)` for every job, in the jobs' order.
 
-    The jobs run in `processes` workers (default: one per core), skipping and reusing the jobs
-    `journal` already holds.
+    The jobs run in `processes` local workers (default: one per core), or on the Dask cluster at
+    `cluster`, skipping and reusing the jobs `journal` already holds. `receive(job, result)`,
+    where given, runs here on each result as it arrives and returns what to keep of it (before
+    the journal), so that what a job made lands where this process runs.
     """
     journal = Path(journal) if journal else None
     done = _journalled(journal)
-    results = [done[_key(j)] for j in jobs if _key(j) in done]
-    todo = [j for j in jobs if _key(j) not in done]
-    if results:
-        print(f'{label}: {len(results)} of {len(jobs)} runs taken from {journal}', file=sys.stderr)
+    results: List[Optional[dict]] = [done.get(_key(job)) for job in jobs] if done else [None] * len(jobs)
+    todo = [(i, job) for i, job in enumerate(jobs) if results[i] is None]
+    if len(todo) < len(jobs):
+        print(f'{label}: {len(jobs) - len(todo)} of {len(jobs)} runs taken from {journal}', file=sys.stderr)
     if not todo:
         return results
-    workers = max(1, min(processes or os.cpu_count() or 1, len(todo)))
     start = time.monotonic()
-    pool = None
-    if workers == 1:
-        # In this process: a fork of a process that has used ROS (a test session) can inherit
-        # a lock another thread held, and hang in rclpy.init.
-        one_thread()
-        finished = map(_keyed(worker), todo)
-    else:
-        pool = multiprocessing.get_context('fork').Pool(workers, initializer=one_thread)
-        finished = pool.imap_unordered(_keyed(worker), todo)
     out = open(journal, 'a') if journal else None
     try:
-        for i, (job, result) in enumerate(finished, 1):
-            results.append(result)
-            if out:
-                out.write(json.dumps({'job': _key(job), 'result': result}) + '\n')
-                out.flush()
-            progress(i, len(todo), start, f'{label}: {len(jobs) - len(todo) + i}/{len(jobs)} runs')
+        with _finishing(todo, _Indexed(worker), processes, cluster) as finished:
+            for n, (i, result) in enumerate(finished, 1):
+                results[i] = receive(jobs[i], result) if receive else result
+                if out:
+                    out.write(json.dumps({'job': _key(jobs[i]), 'result': results[i]}) + '\n')
+                    out.flush()
+                progress(n, len(todo), start, f'{label}: {len(jobs) - len(todo) + n}/{len(jobs)} runs')
     finally:
-        if pool is not None:
-            pool.terminate()
         if out:
             out.close()
     print(file=sys.stderr)
     return results
 
 
-class _keyed:
-    """worker(job) -> (job, result), picklable for the pool."""
+@contextmanager
+def _finishing(todo: List[Tuple[int, tuple]], worker: '_Indexed', processes: Optional[int],
+               cluster: Optional[str]) -> Iterator[Iterator[Tuple[int, dict]]]:
+    """Yield the (index, result) of each job as it finishes; what still runs is ended on the way out."""
+    if cluster:
+        from distributed import Client, as_completed
+        with Client(cluster) as client:
+            # pure=False: a job run again (a resumed sweep) runs, whatever the cluster remembers.
+            futures = client.map(worker, todo, pure=False)
+            try:
+                # A job's exception comes back with its traceback; a worker that died on it
+                # (Dask gives it to other workers first) as distributed.KilledWorker.
+                yield (future.result() for future in as_completed(futures))
+            finally:
+                client.cancel(futures)
+        return
+    processes = max(1, min(processes or os.cpu_count() or 1, len(todo)))
+    if processes == 1:
+        # In this process: a fork of a process that has used ROS (a test session) can inherit
+        # a lock another thread held, and hang in rclpy.init.
+        yield map(worker, todo)
+        return
+    pool = multiprocessing.get_context('fork').Pool(processes)
+    try:
+        yield pool.imap_unordered(worker, todo)
+    finally:
+        pool.terminate()
+
+
+class _Indexed:
+    """(index, job) -> (index, worker(job)) with one numerical thread, picklable for the pool and Dask."""
 
     def __init__(self, worker: Callable[[tuple], dict]):
         self.worker = worker
 
-    def __call__(self, job: tuple):
-        return job, self.worker(job)
+    def __call__(self, indexed: Tuple[int, tuple]) -> Tuple[int, dict]:
+        one_thread()
+        index, job = indexed
+        return index, self.worker(job)

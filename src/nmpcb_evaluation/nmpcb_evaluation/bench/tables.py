@@ -188,14 +188,15 @@ def summarise(runs: List[dict]) -> dict:
 def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
               journal: Optional[str] = None, config: str = 'sim_paper', scale: float = 1.0,
               pairs: Optional[List[str]] = None, families: Optional[List[str]] = None,
-              profile: Optional[str] = None) -> list:
+              profile: Optional[str] = None, cluster: Optional[str] = None) -> list:
     """Rows per pair and scenario kind.
 
     With `perception` the obstacles reach planner and controller through simulated scans and
     the perception core instead of being known; the car and every node's settings from
     `config`, the scenarios generated at `scale`; `pairs` as 'planner+controller' (default: all
     that exist, or the quick ones); `families` the scenario families (default: square and line);
-    `profile` the simulator's perturbations (default: none, the kind car).
+    `profile` the simulator's perturbations (default: none, the kind car); `cluster` a Dask
+    scheduler's address, whose workers run the jobs instead of this machine's cores.
     """
     kinds = list(families or PAPER_FAMILIES)
     unknown_families = [k for k in kinds if k not in FAMILIES]
@@ -209,7 +210,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
     chosen = [p for p in chosen if planner_available(p[0])]
     jobs = [with_profile((planner, controller, kind, seed, perception, config, scale), profile)
             for planner, controller in chosen for kind in kinds for seed in range(count)]
-    runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal)
+    runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal,
+                    cluster=cluster)
     pairs = chosen
     rows = []
     for planner, controller in pairs:
