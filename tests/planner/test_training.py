@@ -12,7 +12,7 @@ def test_dataset_and_training_end_to_end(tmp_path, capsys):
     """For the small car in its 1/5 worlds, as the model shipped for robot_small.yaml is made."""
     data = tmp_path / 'data'
     dataset_args = Namespace(out=str(data), train=4, test=2, shard_size=2, workers=1, line_every=4,
-                             polygon_fraction=0.5, config='robot_small', scale=0.2)
+                             polygon_fraction=0.5, config='robot_small', scale=0.2, cluster=None)
     assert run_dataset(dataset_args) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary['attempted'] == 6 and summary['kept'] >= 4

@@ -26,6 +26,9 @@ def add_arguments(dataset_parser: argparse.ArgumentParser, train_parser: argpars
     dataset_parser.add_argument('--test', type=int, default=d.test, help='test instances to attempt')
     dataset_parser.add_argument('--shard-size', type=int, default=d.shard_size)
     dataset_parser.add_argument('--workers', type=int, default=d.workers, help='parallel processes')
+    dataset_parser.add_argument('--cluster', metavar='ADDRESS',
+                                help="a Dask scheduler's address (tcp://host:8786): its workers make the shards, "
+                                     'written here (README: sweeps on a cluster)')
     dataset_parser.add_argument('--line-every', type=int, default=d.line_every,
                                 help='every n-th seed is a line instance, the rest squares')
     dataset_parser.add_argument('--polygon-fraction', type=float, default=d.polygon_fraction,
@@ -72,9 +75,12 @@ def run_dataset(args: argparse.Namespace) -> int:
     params = DatasetParams(train=args.train, test=args.test, shard_size=args.shard_size, workers=args.workers,
                            line_every=args.line_every, polygon_fraction=args.polygon_fraction, scale=args.scale,
                            vehicle=_vehicle(args.config), expert=ExpertParams().scaled(args.scale, speed))
+    from nmpcb_bringup.launcher import interrupted_by_signals
     try:
-        summary = generate(Path(args.out), params)
+        with interrupted_by_signals():
+            summary = generate(Path(args.out), params, cluster=args.cluster)
     except KeyboardInterrupt:
+        print('interrupted: finished shards are kept; rerun to continue', file=sys.stderr)
         return 130
     print(json.dumps(summary))
     return 0

@@ -1,7 +1,8 @@
 """Expert data for the Neural Dubins model: seeded scenario instances with expert trajectories.
 
 They are written in shards (the format: nmpcb_planner.dataset) that a rerun skips, generated in
-parallel.
+parallel by the benchmarks' job runner (bench/jobs.py): on this machine's cores, or on a Dask
+cluster's workers, which send each shard back to be written here.
 
 Pure numpy (no torch). A shard is `<out>/<split>/shard_<k>.npz` holding, for every kept
 instance, the scenario as JSON (start, goal, obstacles, bounds) and its expert trajectory
@@ -13,19 +14,15 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import sys
-import time
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
-from typing import List, Tuple
+from typing import List, Optional
 
 import numpy as np
 
-from nmpcb_common.progress import progress
 from nmpcb_common.scenario import Scenario
 from nmpcb_common.vehicle import VehicleParams
+from nmpcb_evaluation.bench.jobs import run_jobs
 from nmpcb_evaluation.expert import ExpertParams, expert_trajectory
 from nmpcb_planner.dataset import SPLIT_SEED_OFFSETS, shard_path
 from nmpcb_sim.generators import GeneratorParams, generate_line, generate_square
@@ -51,43 +48,51 @@ def instance_scenario(seed: int, params: DatasetParams) -> Scenario:
     return generate_square(seed, generator_params)
 
 
-def make_shard(out: Path, split: str, index: int, count: int, params: DatasetParams) -> Tuple[int, int, dict]:
-    """Generate and write one shard (atomically); (kept, attempted, drop reasons)."""
+def make_shard(split: str, index: int, count: int, params: DatasetParams) -> dict:
+    """Generate one shard: its arrays (`scenarios`, `lengths`, `trajectories`), `kept`, `attempted`, `dropped`."""
     first = SPLIT_SEED_OFFSETS[split] + index * params.shard_size
-    scenarios, trajectories, reasons = [], [], {}
+    scenarios, trajectories, dropped = [], [], {}
     for seed in range(first, first + count):
         scenario = instance_scenario(seed, params)
         result = expert_trajectory(scenario, params.vehicle, params.expert)
         if result.trajectory is None:
-            reasons[result.outcome] = reasons.get(result.outcome, 0) + 1
+            dropped[result.outcome] = dropped.get(result.outcome, 0) + 1
             continue
         scenarios.append(json.dumps(scenario.to_dict()))
         trajectories.append(result.trajectory)
-    lengths = np.array([len(t) for t in trajectories], dtype=np.int64)
+    return {'scenarios': np.array(scenarios, dtype=str),
+            'lengths': np.array([len(t) for t in trajectories], dtype=np.int64),
+            'trajectories': np.concatenate(trajectories) if trajectories else np.zeros((0, 3)),
+            'kept': len(scenarios), 'attempted': count, 'dropped': dropped}
+
+
+def write_shard(out: Path, split: str, index: int, shard: dict) -> None:
+    """Write a shard's arrays (atomically: a shard on disk is whole)."""
     path = shard_path(out, split, index)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix('.tmp.npz')
-    np.savez(tmp, scenarios=np.array(scenarios, dtype=str), lengths=lengths,
-             trajectories=np.concatenate(trajectories) if trajectories else np.zeros((0, 3)))
+    np.savez(tmp, scenarios=shard['scenarios'], lengths=shard['lengths'], trajectories=shard['trajectories'])
     os.replace(tmp, path)
-    return len(scenarios), count, reasons
 
 
-def _shard_job(job):
+def _shard_job(job: tuple) -> dict:
     return make_shard(*job)
 
 
-def _ignore_interrupts() -> None:
-    # Ctrl-C reaches the whole process group; the parent alone handles it and ends the workers.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+class _Writer:
+    """Write each shard where `generate` runs as it arrives; keep only its counts."""
 
+    def __init__(self, out: Path):
+        self.out = out
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+    def __call__(self, job: tuple, shard: dict) -> dict:
+        split, index, _, _ = job
+        write_shard(self.out, split, index, shard)
+        return {k: shard[k] for k in ('kept', 'attempted', 'dropped')}
 
 
 def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
-    """Return the shards not yet on disk, as (out, split, index, count, params).
+    """Return the shards not yet on disk, as (split, index, count, params).
 
     The splits are interleaved so that a run stopped early still has both.
     """
@@ -97,35 +102,22 @@ def shard_jobs(out: Path, params: DatasetParams) -> List[tuple]:
         for index in range((total + params.shard_size - 1) // params.shard_size):
             count = min(params.shard_size, total - index * params.shard_size)
             if not shard_path(out, split, index).exists():
-                jobs.append((index * params.shard_size / total, (Path(out), split, index, count, params)))
+                jobs.append((index * params.shard_size / total, (split, index, count, params)))
     return [job for _, job in sorted(jobs, key=lambda item: item[0])]
 
 
-def generate(out: Path, params: DatasetParams = DatasetParams()) -> dict:
-    """Make every missing shard, `workers` in parallel, with a progress line.
+def generate(out: Path, params: DatasetParams = DatasetParams(), cluster: Optional[str] = None) -> dict:
+    """Make every missing shard, `workers` in parallel (or on the Dask cluster at `cluster`), with progress.
 
-    Ctrl-C stops cleanly (finished shards stay, a rerun continues).
+    Ctrl-C (KeyboardInterrupt) stops it with the finished shards kept: a rerun continues.
     """
     jobs = shard_jobs(out, params)
+    shards = run_jobs(jobs, _shard_job, 'nmpcb dataset', processes=params.workers, cluster=cluster,
+                      receive=_Writer(Path(out)))
     summary = {'shards': len(jobs), 'kept': 0, 'attempted': 0, 'dropped': {}}
-    if not jobs:
-        return summary
-    started = time.monotonic()
-    progress(0, len(jobs), started)
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    with get_context('spawn').Pool(params.workers, initializer=_ignore_interrupts) as pool:
-        try:
-            for i, (kept, attempted, reasons) in enumerate(pool.imap_unordered(_shard_job, jobs), 1):
-                summary['kept'] += kept
-                summary['attempted'] += attempted
-                for reason, n in reasons.items():
-                    summary['dropped'][reason] = summary['dropped'].get(reason, 0) + n
-                progress(i, len(jobs), started, f'kept {summary["kept"]}/{summary["attempted"]}')
-        except KeyboardInterrupt:
-            pool.terminate()
-            sys.stderr.write('\ninterrupted: finished shards are kept; rerun to continue\n')
-            raise
-        finally:
-            signal.signal(signal.SIGTERM, previous)
-    sys.stderr.write('\n')
+    for shard in shards:
+        summary['kept'] += shard['kept']
+        summary['attempted'] += shard['attempted']
+        for reason, n in shard['dropped'].items():
+            summary['dropped'][reason] = summary['dropped'].get(reason, 0) + n
     return summary
