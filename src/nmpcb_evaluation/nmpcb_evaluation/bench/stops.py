@@ -40,7 +40,10 @@ MOMENT_TIMEOUT_S = 120.0
 # The launcher's own stop is bounded (SIGINT, SIGTERM and SIGKILL of the nodes: 9 s), and a
 # killed node ends the run at once; past this, the launcher counts as hung.
 LAUNCHER_EXIT_S = 40.0
-FIRST_DOMAIN, DOMAINS = 100, 30
+# A domain per cycle, round robin, clear of the test harness's (9, 10-49), the graph bench's
+# (50-69) and the bag tests' (70-79), and below 101: the ports of a higher domain reach into
+# Linux's ephemeral range, where another socket may hold them.
+FIRST_DOMAIN, DOMAINS = 80, 20
 QUICK_CYCLES = (('sigint', 'flushing'), ('sigterm', 'driving'), ('sigkill_launcher', 'driving'),
                 ('sigkill_node', 'startup'))
 
