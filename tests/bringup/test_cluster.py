@@ -1,4 +1,4 @@
-"""Sweeps on a Dask cluster: a scheduler and two workers on loopback, as the README starts them on a lab's machines.
+"""Sweeps on a Dask cluster: a scheduler and two workers on loopback, as docs/usage.md starts them on a lab's machines.
 
 `bench tables` on the cluster gives what it gives here and resumes from its journal, `nmpcb
 dataset` writes the same shards, a job's error comes back, and a graph run drives on a worker.
