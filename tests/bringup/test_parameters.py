@@ -11,7 +11,7 @@ import pytest
 import rclpy
 
 from nmpcb_bringup.parameters import NODE_MODULES, config_rows, node_parameters, report
-from nmpcb_common.config import config_path
+from nmpcb_common.config import config_path, node_section, profile_path
 
 CONFIGS = ['sim_paper', 'robot_small']
 # SI units and their derived forms the parameters use ('' for none: counts, flags, names, ratios).
@@ -77,3 +77,15 @@ def test_a_declared_ros_parameter_carries_the_unit_and_meaning():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize('profile', ['realistic', 'harsh'])
+def test_a_profile_laid_over_a_config_shows_its_values_and_sets_only_known_keys(profile):
+    rows, unknown = config_rows(config_path('sim_paper'), ['ackermann_sim'], profile_path(profile))
+    assert unknown == []
+    given = node_section(profile_path(profile), 'ackermann_sim')
+    profiled = {r.info.name: r.value for r in rows if r.profiled}
+    assert profiled == given
+    lines, _ = report(config_path('sim_paper'), ['ackermann_sim'], profile_path(profile))
+    latency = next(line for line in lines if line.strip().startswith('perturbation.command_latency'))
+    assert '(profile)' in latency and str(given['perturbation.command_latency']) in latency

@@ -98,13 +98,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_params(args: argparse.Namespace) -> int:
     from nmpcb_bringup.parameters import NODE_MODULES, report
-    from nmpcb_common.config import config_path
+    from nmpcb_common.config import config_path, profile_path
     unknown_nodes = sorted(set(args.node or []) - set(NODE_MODULES))
     if unknown_nodes:
         print(f'nmpcb params: no node {unknown_nodes[0]!r}; nodes: {", ".join(NODE_MODULES)}', file=sys.stderr)
         return 2
     try:
-        lines, unknown = report(config_path(args.config), args.node)
+        lines, unknown = report(config_path(args.config), args.node,
+                                profile_path(args.profile) if args.profile else None)
     except FileNotFoundError as err:
         print(f'nmpcb params: {err}', file=sys.stderr)
         return 2
@@ -244,6 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
                                            '(exit code 1 when the config has keys no node declares)')
     params.add_argument('config', nargs='?', default='sim_paper', help='config name or YAML path')
     params.add_argument('--node', nargs='+', help='only these nodes')
+    params.add_argument('--profile', help="the simulator's perturbations laid over the config (config/profiles/: "
+                                          'realistic, harsh; or a YAML path), as demo --profile runs them')
     params.set_defaults(func=_cmd_params)
 
     from nmpcb_bringup.dataset_cli import add_arguments
