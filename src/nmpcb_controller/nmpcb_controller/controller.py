@@ -315,8 +315,8 @@ class MpcController:
         disc = packed.signed_distance(centres)                          # (n, D)
         gap = disc.min(axis=1) - self.cover.radius
         # A moving obstacle may come nearer by as much as it walks while any checked pose lies ahead.
-        reach = gap - np.hypot(*self._velocity.T) * self.prediction_time - self._growth(self._spread, 0.0) * \
-            self._moving
+        reach = gap if not self._moving.any() else \
+            gap - np.hypot(*self._velocity.T) * self.prediction_time - self._growth(self._spread, 0.0) * self._moving
         near = np.flatnonzero(reach <= self.inclusion_radius)
         checked = np.flatnonzero(reach <= self.check_radius)
         rank = gap if ahead is None or not len(near) else np.full(len(gap), np.inf)
@@ -381,16 +381,20 @@ class MpcController:
         facet_source = np.full((K, S), -1)
         facets_now = []
         times = p.dt * np.arange(Nc + 1)
+        look = ahead[1:Nc + 1].reshape(-1, 2)
         for s, (_, key, poly, _, i) in enumerate(ordered):
-            # Where the obstacle will be at each step (static: where it is), grown by its
-            # velocity's uncertainty; the facets kept are those facing the discs relative to it.
-            travel = times[:, None] * self._velocity[i]                          # (Nc + 1, 2)
-            look = (ahead[1:Nc + 1] - travel[1:, None, :]).reshape(-1, 2)
-            facets = self._facets(poly, look)
+            if not self._moving[i]:
+                facets = self._facets(poly, look)
+                b[s, :, :len(facets)] = poly.b[facets]
+            else:
+                # Where it will be at each step, grown by its velocity's uncertainty; the facets
+                # kept are those facing the discs relative to it.
+                travel = times[:, None] * self._velocity[i]                          # (Nc + 1, 2)
+                facets = self._facets(poly, (ahead[1:Nc + 1] - travel[1:, None, :]).reshape(-1, 2))
+                b[s, :, :len(facets)] = poly.b[facets] + travel @ poly.A[facets].T + \
+                    self._growth(self._spread[i], times)[:, None]
             facets_now.append(facets)
             A[s, :len(facets)] = poly.A[facets]
-            b[s, :, :len(facets)] = poly.b[facets] + travel @ poly.A[facets].T + \
-                self._growth(self._spread[i], times)[:, None]
             t = previous.get(key, -1)
             if t >= 0 and self._last is not None:
                 slot_source[s] = t
@@ -546,6 +550,8 @@ class MpcController:
         `moving_too` false leaves the moving obstacles out; with `stand`, a pose at standstill
         (a stop's end) stays for prediction_stand_time more, where no moving one may reach it.
         """
+        if not self._moving.any():
+            return clear_of(self.vehicle, states, self._packed, checked, margin)
         moving = checked[self._moving[checked]]
         if not clear_of(self.vehicle, states, self._packed, checked[~self._moving[checked]], margin):
             return False
