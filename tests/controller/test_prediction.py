@@ -53,6 +53,21 @@ def test_tracks_give_a_velocity_to_the_obstacles_of_moving_tracks_only():
     assert motion.time == 2.0
 
 
+def test_the_pieces_of_one_walker_take_one_slot_as_their_hull():
+    pieces = [ConvexPolygon.rectangle(12.0, 2.6, 0.3, 0.3), ConvexPolygon.rectangle(12.0, 3.0, 0.3, 0.3),
+              ConvexPolygon.rectangle(12.0, 3.4, 0.3, 0.3)]
+    row = dict(positions=np.array([[12.0, 3.0]] * 3), velocities=np.array([[0.0, -1.0]] * 3),
+               covariances=np.tile(0.01 * np.eye(2), (3, 1, 1)), moving=np.ones(3, dtype=bool))
+    motion = ObstacleMotion.of_tracks(ObstacleTracks(ids=np.array([4, 5, 6]), **row), [4, 5, 6, 9], 0.0)
+    assert list(motion.objects) == [0, 0, 0, -1]
+    controller = MpcController(PARAMS, VEHICLE)
+    out = controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _reference(), pieces + [BOX], now=0.0, ids=[4, 5, 6, 9],
+                          motion=motion)
+    assert out.obstacles == 2                       # the walker and the box
+    hull = controller._packed.polygons[0]
+    assert hull.signed_distance(np.array([[12.0, 2.45], [12.0, 3.55]])) == pytest.approx([0.0, 0.0], abs=1e-9)
+
+
 def test_a_moving_obstacles_halfspaces_move_with_it_step_by_step_and_grow_with_its_uncertainty():
     controller = MpcController(PARAMS, VEHICLE)
     A, b = _solved_halfspaces(controller, ObstacleMotion(WALKING, np.array([0.1]), time=0.0))

@@ -187,11 +187,13 @@ class ObstacleMotion:
 
     `velocities` (n, 2) [m/s] and `spreads` (n,) [m/s], the standard deviation of each speed
     estimate, line up with the obstacles; a static obstacle has zero velocity and spread.
+    `objects` (n,), where given, numbers the object each obstacle is a piece of (-1: none).
     """
 
     velocities: np.ndarray
     spreads: np.ndarray
     time: float
+    objects: Optional[np.ndarray] = None
 
     @staticmethod
     def of_tracks(tracks: ObstacleTracks, ids: Sequence, time: float) -> 'ObstacleMotion':
@@ -199,16 +201,20 @@ class ObstacleMotion:
 
         Only a track judged moving gives its obstacle a velocity: a static object's estimate is
         noise about zero. The spread is the square root of the velocity covariance's largest
-        eigenvalue (the worst direction).
+        eigenvalue (the worst direction). The pieces of one object are the rows with the same
+        values (the contract: they share their object's).
         """
         moving = np.asarray(tracks.moving, dtype=bool)
         row = {int(i): k for k, i in enumerate(np.asarray(tracks.ids)[moving])}
         velocities = np.asarray(tracks.velocities, dtype=float)[moving]
         spreads = np.sqrt(np.maximum(np.linalg.eigvalsh(np.asarray(tracks.covariances, dtype=float)[moving])
                                      [:, -1], 0.0)) if moving.any() else np.zeros(0)
+        values = np.column_stack([np.asarray(tracks.positions, dtype=float)[moving], velocities, spreads])
+        object_of = np.unique(values, axis=0, return_inverse=True)[1].ravel() if len(values) else np.zeros(0, int)
         found = [row.get(int(i), -1) for i in ids]
         return ObstacleMotion(np.array([velocities[k] if k >= 0 else (0.0, 0.0) for k in found]).reshape(-1, 2),
-                              np.array([spreads[k] if k >= 0 else 0.0 for k in found]), time)
+                              np.array([spreads[k] if k >= 0 else 0.0 for k in found]), time,
+                              np.array([object_of[k] if k >= 0 else -1 for k in found], dtype=int))
 
 
 @dataclass(frozen=True)
@@ -276,20 +282,45 @@ class MpcController:
 
     # --- obstacles ----------------------------------------------------------------------
 
-    def _pack(self, obstacles, ids, motion: Optional['ObstacleMotion'] = None, now: float = 0.0) -> PackedPolygons:
-        """Pack the obstacles, each moved on to where it is predicted `now`, and keep their motion."""
+    def _pack(self, obstacles, ids, motion: Optional['ObstacleMotion'] = None,
+              now: float = 0.0) -> Tuple[PackedPolygons, list]:
+        """Pack the obstacles, each moved on to where it is predicted `now`, and keep their motion.
+
+        The pieces of one moving object become their convex hull, one obstacle (keyed by its
+        first piece's id): perception cuts a walker into several, which would fill the OCP's
+        slots, leaving out pieces that every plan is checked against. Returns the packed
+        polygons and their keys.
+        """
         self._still(len(obstacles))
         if motion is not None and self.params.predict_obstacles:
-            self._velocity = np.asarray(motion.velocities, dtype=float).reshape(len(obstacles), 2)
-            self._spread = np.asarray(motion.spreads, dtype=float).reshape(len(obstacles))
-            self._moving = np.any(self._velocity != 0, axis=1)
-            # A stamp from another clock (or the future) must not throw the obstacles far off.
-            self._age = min(max(now - motion.time, 0.0), self.prediction_time)
-            if self._moving.any():
-                obstacles = [o.translated(v * self._age) if m else o
-                             for o, v, m in zip(obstacles, self._velocity, self._moving)]
+            velocity = np.asarray(motion.velocities, dtype=float).reshape(len(obstacles), 2)
+            spread = np.asarray(motion.spreads, dtype=float).reshape(len(obstacles))
+            moving = np.any(velocity != 0, axis=1)
+            if moving.any():
+                obstacles, ids, keep = self._merged(obstacles, ids, moving, motion.objects)
+                velocity, spread, moving = velocity[keep], spread[keep], moving[keep]
+                # A stamp from another clock (or the future) must not throw the obstacles far off.
+                self._age = min(max(now - motion.time, 0.0), self.prediction_time)
+                obstacles = [o.translated(v * self._age) if m else o for o, v, m in zip(obstacles, velocity, moving)]
+            self._velocity, self._spread, self._moving = velocity, spread, moving
         self._packed = self._obstacles.update(obstacles, ids)
-        return self._packed
+        return self._packed, ids
+
+    def _merged(self, obstacles, ids, moving: np.ndarray, objects: Optional[np.ndarray]):
+        """Return the obstacles and keys with each moving object's pieces as one hull, and which rows stand for them."""
+        if objects is None:
+            return obstacles, ids, np.arange(len(obstacles))
+        obstacles, ids = list(obstacles), list(ids)
+        keep = []
+        for i in range(len(obstacles)):
+            pieces = np.flatnonzero(moving & (objects == objects[i])) if moving[i] and objects[i] >= 0 else [i]
+            if pieces[0] != i:
+                continue            # a later piece of an object already merged
+            if len(pieces) > 1:
+                points = np.vstack([obstacles[k].as_polygon(self.params.circle_sides).vertices for k in pieces])
+                obstacles[i] = ConvexPolygon.from_points(points)
+            keep.append(i)
+        return [obstacles[k] for k in keep], [ids[k] for k in keep], np.array(keep, dtype=int)
 
     def _growth(self, spread, times: np.ndarray) -> np.ndarray:
         """Return how much a moving obstacle's margin has grown (T,) at `times` from now: its speed's uncertainty."""
@@ -356,8 +387,8 @@ class MpcController:
         reference = np.asarray(reference, dtype=float).reshape(p.horizon + 1, 4)
         ids = [id(o) for o in obstacles] if ids is None else list(ids)
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(reference)) and math.isfinite(now)):
-            checked = self._in_range(self.cover.centres(np.nan_to_num(state)),
-                                     self._pack(obstacles, ids, motion, now if math.isfinite(now) else 0.0), ids)[1]
+            packed, ids = self._pack(obstacles, ids, motion, now if math.isfinite(now) else 0.0)
+            checked = self._in_range(self.cover.centres(np.nan_to_num(state)), packed, ids)[1]
             return self._fallback(np.nan_to_num(state), now, 'nan_input', checked, allow_plan=False)
         if state_time is not None and state_time < now:
             state = predict_state(veh, state, state_time, now, self._commands)
@@ -367,8 +398,8 @@ class MpcController:
 
         guess = self._guess(state, reference, now)
         ahead = self.cover.centres(guess)                               # (N+1, D, 2)
-        nearby, checked = self._in_range(self.cover.centres(state), self._pack(obstacles, ids, motion, now), ids,
-                                         ahead=ahead)
+        packed, ids = self._pack(obstacles, ids, motion, now)
+        nearby, checked = self._in_range(self.cover.centres(state), packed, ids, ahead=ahead)
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
