@@ -17,6 +17,7 @@ import pytest
 
 from nmpcb_bringup import cli
 from nmpcb_bringup.launcher import ros_environment
+from nmpcb_common.config import config_path
 from nmpcb_evaluation.bench import graph, tables
 
 # What differs from one run of a job to the next: the time it took.
@@ -80,17 +81,31 @@ def _journal(path):
             for entry in map(json.loads, path.read_text().splitlines())}
 
 
+def _never_late(tmp_path) -> str:
+    """Return the paper's config with a solve deadline no solve meets: a run is then the same on any load.
+
+    A solve past the controller's wall-clock deadline is not used (a 'late' fallback), so on a
+    busy machine the same job can drive another way.
+    """
+    text = config_path('sim_paper').read_text()
+    assert '    deadline: 0.05 ' in text
+    path = tmp_path / 'never_late.yaml'
+    path.write_text(text.replace('    deadline: 0.05 ', '    deadline: 60.0 '))
+    return str(path)
+
+
 @pytest.mark.slow
 def test_tables_on_the_cluster_match_the_local_run_and_resume_from_the_journal(cluster, tmp_path):
     local, remote, rows = tmp_path / 'local.jsonl', tmp_path / 'cluster.jsonl', tmp_path / 'rows.json'
-    assert cli.main(['bench', 'tables', *SWEEP, '--journal', str(local)]) == 0
-    _nmpcb('bench', 'tables', *SWEEP, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
+    sweep = [*SWEEP, '--config', _never_late(tmp_path)]
+    assert cli.main(['bench', 'tables', *sweep, '--journal', str(local)]) == 0
+    _nmpcb('bench', 'tables', *sweep, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
     assert len(_journal(remote)) == 4 and _journal(remote) == _journal(local)
     first = json.loads(rows.read_text())
     assert [(r['scenario'], r['runs']) for r in first] == [(k, 2) for k in tables.PAPER_FAMILIES]
 
     # A rerun against the cluster takes every job from its journal.
-    rerun = _nmpcb('bench', 'tables', *SWEEP, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
+    rerun = _nmpcb('bench', 'tables', *sweep, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
     assert '4 of 4 runs taken from' in rerun.stderr
     assert json.loads(rows.read_text()) == first and len(remote.read_text().splitlines()) == 4
 
