@@ -10,7 +10,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import Imu, LaserScan
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -88,6 +88,28 @@ def test_scripted_commands_move_the_car_and_the_scan_sees_the_wall(scenario_file
         assert len(scan.ranges) == 360 and scan.header.frame_id == 'laser'
         assert any(math.isinf(r) and r > 0 for r in scan.ranges)   # REP-117: no return is +Inf
         assert abs(ly) < 10  # the beam lands on the wall, not past its end
+
+
+def test_the_imu_is_the_gyro_the_odometry_integrates_bias_and_all(scenario_file):
+    bias = 0.05
+    with Graph() as graph:
+        graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
+                    params={'scenario': scenario_file, 'perturbation.odom_yaw_rate_bias': bias})
+        graph.wait_for('odom', Odometry, timeout=15)
+        cmd = Commander(graph)
+        cmd.speed = 1.0
+        graph.wait_for('odom', Odometry, lambda m: abs(speed_of(m) - 1.0) < 0.01, timeout=10)
+        since = time.monotonic()
+        imu = graph.wait_for('imu/data', Imu, since=since)
+        odom = graph.wait_for('odom', Odometry, since=since)
+        truth = graph.wait_for('sim/ground_truth_odom', Odometry, since=since)
+        # Driving straight: the odometry's gyro reads its bias, and its heading drifts by it.
+        assert imu.angular_velocity.z == pytest.approx(bias, abs=1e-9)
+        assert odom.twist.twist.angular.z == pytest.approx(bias, abs=1e-9)
+        assert abs(truth.twist.twist.angular.z) < 1e-9
+        heading = quaternion_to_yaw(imu.orientation)
+        assert heading > 0.0 and heading == pytest.approx(quaternion_to_yaw(odom.pose.pose.orientation), abs=0.02)
+        assert abs(quaternion_to_yaw(truth.pose.pose.orientation)) < 1e-9
 
 
 def test_watchdog_stops_the_car_when_commands_stop(scenario_file):

@@ -239,12 +239,14 @@ class AckermannSim(Node):
         self._publish_moving_truth()
 
     def _on_imu(self) -> None:
-        v, theta = self.sim.state[2], self.sim.state[3]
+        # One gyro: the IMU's yaw rate and heading are the ones the odometry integrates (its
+        # bias included), as on a car whose odometry fuses the IMU's gyro.
+        v, theta = self.sim.state[2], self.sim.odometry[3]
         msg = Imu()
         msg.header.stamp = self._stamp()
         msg.header.frame_id = self.p.imu_frame
         msg.orientation = yaw_to_quaternion(float(theta))
-        msg.angular_velocity.z = self.sim.yaw_rate
+        msg.angular_velocity.z = self.sim.odometry_yaw_rate
         msg.linear_acceleration.x = self.sim.accel
         msg.linear_acceleration.y = float(v) * self.sim.yaw_rate
         msg.linear_acceleration.z = self.p.gravity
