@@ -98,12 +98,13 @@ class ControllerNode(LifecycleNode):
         self.diag.set('solver', self.mpc_params.solver)
 
         self._plan = None
+        self._tracks: Optional[ObstacleTracks] = None
+        if self.mpc_params.predict_obstacles:
+            # Subscribed before the obstacles: when both wait, the executor takes the tracks first.
+            self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
         self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
         self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles)
         self.create_subscription(Path, 'plan', self._on_plan, LATEST_QOS, raw=True)
-        self._tracks: Optional[ObstacleTracks] = None
-        if self.mpc_params.predict_obstacles:
-            self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', LATEST_QOS)
         self.local_plan_pub = self.create_publisher(Path, 'local_plan', RELIABLE_QOS)
