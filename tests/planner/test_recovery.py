@@ -111,6 +111,17 @@ def test_the_route_round_a_pocket_is_one_the_car_can_drive_from_where_it_backed_
     assert np.hypot(*(poses[-1, :2] - GOAL[:2])) < 1.0
 
 
+def test_a_car_stuck_nearer_than_the_reverse_clearance_still_backs_away():
+    recovery = _recovery()
+    front = CAR.length - CAR.rear_overhang
+    pose = np.array([WALL.vertices[:, 0].min() - front - 0.02, 0.0, 0.0])    # the bumper 2 cm from the wall
+    assert clearance(CAR.footprint(*pose), [WALL]) < PARAMS.reverse_clearance
+    for k in range(int((PARAMS.progress_window + 0.5) / 0.1)):
+        step = recovery.step(pose, GOAL, [WALL], 0.1 * k)
+    assert step.source == REVERSE and np.all(step.plan.speeds[:-1] < 0)
+    assert step.plan.poses[0, 0] - step.plan.poses[-1, 0] > 1.0
+
+
 def test_with_nothing_clear_behind_the_route_comes_at_once():
     behind = ConvexPolygon.rectangle(13.6, 0.0, 1.0, 4.0)                # 0.1 m behind the rear bumper
     recovery = _recovery()

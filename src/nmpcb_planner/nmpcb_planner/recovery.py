@@ -189,16 +189,19 @@ class Recovery:
     # --- backing out ------------------------------------------------------------------------
 
     def _clear_behind(self, pose: np.ndarray, obstacles) -> float:
-        """Return how far the car can back out along its axis, its footprint clear of every obstacle."""
+        """Return how far the car can back out along its axis, its footprint reverse_clearance clear (or no nearer)."""
         p, veh = self.params, self.vehicle
         back = -np.array([np.cos(pose[2]), np.sin(pose[2])])
         near = [o for o in obstacles
                 if np.hypot(*(o.centroid - pose[:2])) - o.bounding_radius
                 <= p.reverse_distance + veh.footprint_radius + p.reverse_clearance]
+        # A car stuck nearer than reverse_clearance (drift, a lagging brake) may still back away:
+        # the way back must only never come nearer than where it stands.
+        needed = min(p.reverse_clearance, clearance(veh.footprint(*pose), near)) if near else 0.0
         clear = 0.0
         for s in np.arange(self.path_step, p.reverse_distance + 1e-9, self.path_step):
             x, y = pose[:2] + s * back
-            if near and clearance(veh.footprint(x, y, pose[2]), near) < p.reverse_clearance:
+            if near and clearance(veh.footprint(x, y, pose[2]), near) < needed:
                 break
             clear = s
         return clear
