@@ -1,8 +1,11 @@
 """The controller core: the dual distance, one safe solve, fallbacks, limits, a closed loop."""
+import os
+
 import casadi as ca
 import numpy as np
 import pytest
 
+from nmpcb_bringup.procstat import resident_mb
 from nmpcb_common.geometry import Circle, ConvexPolygon, clearance
 from nmpcb_common.obstacles import PackedPolygons
 from nmpcb_common.scenario import Scenario
@@ -378,3 +381,22 @@ def test_closed_loop_weaves_past_obstacles_to_the_goal_without_contact():
     assert record.failures == 0, record.fallbacks
     assert record.rejected_commands == 0
     assert max(record.obstacles) >= 1
+
+
+def test_a_warmed_up_controller_meets_every_slot_count_without_new_memory_and_as_if_fresh():
+    # The first solve of a problem allocates its solver's workspace (1 to 2.3 MB each): warmed
+    # up, a node's memory stays flat when a slot count is first met, minutes into a run.
+    params = MpcParams(solver='fatrop', deadline=1.0)
+    warmed, fresh = MpcController(params, VEHICLE), MpcController(params, VEHICLE)
+    warmed.warm_up()
+    assert not warmed.fallbacks and not warmed.solve_failures and warmed.accepted_unconverged == 0
+    rocks = [ConvexPolygon.rectangle(6.0 + 2.0 * j, (-1) ** j * 3.0, 1.0, 1.0) for j in range(params.max_obstacles)]
+    state, reference = np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference()
+    slot_counts = [3, 1, 0, 2]
+    # The fresh controller first, so that what every controller allocates once is not counted.
+    expected = [fresh.step(state, reference, rocks[:k], now=0.1 * i).horizon for i, k in enumerate(slot_counts)]
+    before = resident_mb(os.getpid())
+    outs = [warmed.step(state, reference, rocks[:k], now=0.1 * i) for i, k in enumerate(slot_counts)]
+    assert resident_mb(os.getpid()) - before < 0.5
+    assert [out.obstacles for out in outs] == slot_counts
+    assert all(np.array_equal(out.horizon, horizon) for out, horizon in zip(outs, expected))

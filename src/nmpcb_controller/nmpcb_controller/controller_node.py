@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from time import perf_counter
 from typing import Optional
 
 import numpy as np
@@ -124,7 +125,11 @@ class ControllerNode(LifecycleNode):
     # --- the lifecycle ----------------------------------------------------------------------
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        start = perf_counter()
         self.controller = MpcController(self.mpc_params, self.vehicle)
+        built = perf_counter()
+        self.controller.warm_up()
+        self.get_logger().info(f'OCPs built in {built - start:.2f} s, warmed up in {perf_counter() - built:.2f} s')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
