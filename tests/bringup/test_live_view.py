@@ -135,9 +135,11 @@ def live_view_status(msg: DiagnosticArray) -> dict:
     return {kv.key: kv.value for status in msg.status if status.name.endswith('/live_view') for kv in status.values}
 
 
+def stamp(scan: LaserScan) -> tuple:
+    return scan.header.stamp.sec, scan.header.stamp.nanosec
+
+
 @pytest.mark.slow
-@pytest.mark.skip(reason='flaky, cause not found: fails 2 runs in 3 on a quiet machine (a latched message the '
-                         "view logs never reaches the client; a forwarded scan the test's own subscriber never saw)")
 def test_a_client_of_the_running_graph_decodes_what_the_graph_published():
     port = free_port()
     with Graph() as graph:
@@ -146,6 +148,11 @@ def test_a_client_of_the_running_graph_decodes_what_the_graph_published():
         graph.start('live_view', 'nmpcb_bringup.live_view_node', params={'port': port})
         graph.wait_for('diagnostics', DiagnosticArray, lambda m: live_view_status(m).get('subscriptions') == '0',
                        timeout=30)
+        # The scans are best effort: this process's subscriber and the view's each match the sim's
+        # publisher in their own time (at times seconds apart) and miss the scans sent before. So
+        # this one is receiving before the client watches, and the client's scans are compared with
+        # the ones received here: most of them, since best effort may drop any.
+        graph.wait_for('scan', LaserScan, since=0.0, timeout=30)
         with FoxgloveClient(f'ws://127.0.0.1:{port}') as client:
             topics = ['/scan', '/odom', '/sim/ground_truth', '/live_view/footprint', '/live_view/tf']
             channels = client.wait_for_channels(topics)
@@ -154,11 +161,14 @@ def test_a_client_of_the_running_graph_decodes_what_the_graph_published():
             assert {(c['encoding'], c['schemaEncoding']) for c in channels.values()} == {('cdr', 'ros2msg')}
             client.subscribe(topics)
 
-            for _, data in client.messages('/scan', 3):
-                scan = deserialize_message(data, LaserScan)
-                assert scan.header.frame_id == 'laser'
-                # The scan the test's own subscriber received with that stamp.
-                same = graph.wait_for('scan', LaserScan, lambda m: m.header.stamp == scan.header.stamp, since=0.0)
+            forwarded = [deserialize_message(data, LaserScan) for _, data in client.messages('/scan', 5)]
+            assert {scan.header.frame_id for scan in forwarded} == {'laser'}
+            # A later scan here: this subscriber has received all it will of the forwarded ones.
+            graph.wait_for('scan', LaserScan, lambda m: stamp(m) > stamp(forwarded[-1]), since=0.0)
+            received = {stamp(scan): scan for scan in graph.messages('scan', LaserScan)}
+            both = [(scan, received[stamp(scan)]) for scan in forwarded if stamp(scan) in received]
+            assert len(both) >= 3, f'{len(both)} of the 5 forwarded scans received here'
+            for scan, same in both:
                 np.testing.assert_array_equal(np.array(scan.ranges), np.array(same.ranges))
             odometry = deserialize_message(client.messages('/odom', 1)[0][1], Odometry)
             assert odometry.child_frame_id == 'base_link'
