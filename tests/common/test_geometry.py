@@ -9,6 +9,7 @@ from nmpcb_common.geometry import (
     convex_polygons,
     polygon_distance,
     polygons_intersect,
+    segment_distance,
     wrap_angle,
 )
 
@@ -61,6 +62,28 @@ def test_polygon_distances_and_intersection():
     assert polygon_distance(SQUARE, Circle([4, 1], 1.0)) == pytest.approx(1.0)
     assert clearance(SQUARE, []) == float('inf')
     assert clearance(SQUARE, [other, Circle([1, 5], 1.0)]) == pytest.approx(1.0)
+
+
+def test_a_polygon_clipped_by_halfspaces_keeps_what_lies_inside_all_of_them():
+    # x <= 1 and y <= 1.5 keep [0, 1] x [0, 1.5]; a zero row (a padded facet) bounds nothing.
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    kept = SQUARE.clipped(A, np.array([1.0, 1.5, -5.0]))
+    np.testing.assert_allclose(sorted(map(tuple, kept.vertices)), [(0, 0), (0, 1.5), (1, 0), (1, 1.5)], atol=1e-12)
+    untouched = SQUARE.clipped(A[:1], np.array([5.0]))
+    assert sorted(map(tuple, untouched.vertices)) == sorted(map(tuple, SQUARE.vertices))
+    assert SQUARE.clipped(A[:1], np.array([-1.0])) is None           # wholly outside x <= -1
+
+
+def test_segment_distance_is_the_least_distance_of_its_points():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        polygon = ConvexPolygon.from_points(rng.uniform(-2, 2, (int(rng.integers(3, 9)), 2)))
+        start, end = rng.uniform(-5, 5, (2, 2))
+        along = start + np.linspace(0, 1, 4001)[:, None] * (end - start)
+        sampled = max(polygon.signed_distance(along).min(), 0.0)
+        assert segment_distance(start, end, polygon) == pytest.approx(sampled, abs=2e-3)
+    assert segment_distance([3.0, 1.0], [3.0, 1.0], SQUARE) == pytest.approx(1.0)    # a point
+    assert segment_distance([-1.0, 1.0], [3.0, 1.0], SQUARE) == 0.0                  # through it
 
 
 def test_hull_and_wrap():

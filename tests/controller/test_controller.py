@@ -117,6 +117,21 @@ def test_one_solve_keeps_the_footprint_the_margin_off_a_polygon_across_the_refer
     assert out.horizon[-1, 2] < free.horizon[-1, 2] - 0.05     # the DCBF decay makes it slow down
 
 
+@pytest.mark.parametrize('formulation', ['mdd1', 'mdd2'])
+@pytest.mark.parametrize('gap', [0.05, 0.2, 0.35])
+def test_a_car_standing_beside_an_obstacle_within_its_margins_drives_on_keeping_its_gap(formulation, gap):
+    # Beside the middle of the car: its capsule's ends are far from it, its axis is not. The
+    # DCBF must decay from the distance the constraint bounds, and inside a margin the plan
+    # and its stops keep the gap there is (else no solve is feasible, or none is used).
+    controller = MpcController(MpcParams(formulation=formulation, solver='ipopt', deadline=1.0), VEHICLE)
+    rock = Circle([1.5, VEHICLE.width / 2 + gap + 0.5], 0.5)
+    out = controller.step(np.zeros(4), _straight_reference(speed=1.0), [rock], now=0.0)
+    assert not out.fallback, out.reason
+    gaps = [clearance(VEHICLE.footprint(x, y, theta), [rock]) for x, y, _, theta in out.horizon]
+    assert min(gaps) >= gap - 1e-3
+    assert out.horizon[-1, 0] > 0.5 and out.accel > 0
+
+
 def test_with_more_obstacles_than_slots_the_one_the_plan_drives_towards_enters():
     params = MpcParams(solver='ipopt', deadline=1.0, max_obstacles=1)
     controller = MpcController(params, VEHICLE)
@@ -325,9 +340,9 @@ def test_an_iterate_that_breaks_the_dynamics_is_not_feasible():
     problem.solve = keep
     controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _straight_reference(),
                     [ConvexPolygon.rectangle(9.0, 0.0, 1.0, 6.0)], now=0.0)
-    state, previous_input, reference, A, b, h, _ = seen['args']
+    state, previous_input, reference, A, b, h, m, _ = seen['args']
     p = np.concatenate([state, previous_input, reference.ravel(), A.reshape(-1, 2).ravel(order='F'),
-                        b.ravel(), h.ravel()])
+                        b.ravel(), h.ravel(), m.ravel()])
     w = seen['sol'].w.copy()
     assert problem._feasible(w, p)
     w[problem.layout.index['x'][3, 0]] += 0.01      # a state off the bicycle model by 1 cm

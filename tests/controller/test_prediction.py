@@ -32,9 +32,9 @@ def _solved_halfspaces(controller, motion):
     problem = controller.problems[1]
     solve = problem.solve
 
-    def spy(state, previous_input, reference, A, b, h, warm):
+    def spy(state, previous_input, reference, A, b, *rest):
         seen['A'], seen['b'] = A.copy(), b.copy()
-        return solve(state, previous_input, reference, A, b, h, warm)
+        return solve(state, previous_input, reference, A, b, *rest)
 
     problem.solve = spy
     controller.step(np.array([0.0, 0.0, 3.0, 0.0]), _reference(), [BOX], now=0.0, ids=[7], motion=motion)

@@ -146,6 +146,33 @@ class ConvexPolygon:
     def as_polygon(self, sides: int = 0) -> 'ConvexPolygon':
         return self
 
+    def clipped(self, A: np.ndarray, b: np.ndarray) -> Optional['ConvexPolygon']:
+        """Return the part of the polygon inside every halfspace A y <= b; None if too little is left.
+
+        Rows of A are unit normals, or zero: a zero row bounds nothing (a padded row).
+        """
+        v = self.vertices
+        for normal, offset in zip(np.asarray(A, dtype=float), np.asarray(b, dtype=float)):
+            if not normal.any():
+                continue
+            outside = v @ normal - offset
+            if (outside <= 0).all():
+                continue
+            if (outside > 0).all():
+                return None
+            following, beyond = np.roll(v, -1, axis=0), np.roll(outside, -1)
+            kept = []
+            for vertex, next_vertex, here, there in zip(v, following, outside, beyond):
+                if here <= 0:
+                    kept.append(vertex)
+                if (here > 0) != (there > 0):
+                    kept.append(vertex + here / (here - there) * (next_vertex - vertex))
+            v = np.array(kept)
+        try:
+            return ConvexPolygon.from_points(v)
+        except ValueError:
+            return None
+
     def translated(self, offset: np.ndarray) -> 'ConvexPolygon':
         """Return the polygon moved by `offset` (2,); its checks and halfspaces carry over."""
         offset = np.asarray(offset, dtype=float)
@@ -252,6 +279,28 @@ def polygon_distance(p: ConvexPolygon, obstacle: Obstacle) -> float:
     d_pq = np.min(np.abs(obstacle.signed_distance(p.vertices)))
     d_qp = np.min(np.abs(p.signed_distance(obstacle.vertices)))
     return float(min(d_pq, d_qp))
+
+
+def segment_distance(start: np.ndarray, end: np.ndarray, polygon: ConvexPolygon) -> float:
+    """Euclidean distance between the segment from `start` to `end` and a convex polygon; 0 when they meet."""
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    direction = end - start
+    # The segment's part inside every halfspace (Liang-Barsky): a.(start + t direction) <= b.
+    room, rate = polygon.b - polygon.A @ start, polygon.A @ direction
+    parallel = np.abs(rate) < _EPS
+    if not np.any(parallel & (room < 0)):
+        with np.errstate(divide='ignore'):
+            bound = room / np.where(parallel, 1.0, rate)
+        entry = max(0.0, bound[~parallel & (rate < 0)].max(initial=-np.inf))
+        leave = min(1.0, bound[~parallel & (rate > 0)].min(initial=np.inf))
+        if entry <= leave:
+            return 0.0
+    # Apart, the nearest pair holds an end of the segment or a vertex of the polygon.
+    ends = float(polygon.signed_distance(np.stack([start, end])).min())
+    length2 = float(direction @ direction)
+    t = np.clip((polygon.vertices - start) @ direction / length2, 0.0, 1.0) if length2 > 0 else 0.0
+    nearest = start + np.multiply.outer(t, direction) if length2 > 0 else start
+    return min(ends, float(np.hypot(*(polygon.vertices - nearest).T).min()))
 
 
 def clearance(footprint: ConvexPolygon, obstacles: Sequence[Obstacle]) -> float:

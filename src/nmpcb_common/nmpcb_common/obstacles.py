@@ -44,26 +44,33 @@ class PackedPolygons:
         """Return the vertices (len(subset), F, 2) of the polygons in `subset`, each padded by repeating its last."""
         return self._pv[subset]
 
-    def touches(self, corners: np.ndarray, subset: np.ndarray, margin) -> np.ndarray:
-        """Return (len(subset), T) whether each rectangle (T, 4, 2) comes within `margin` of each polygon.
+    def gaps(self, corners: np.ndarray, subset: np.ndarray) -> np.ndarray:
+        """Return (len(subset), T) the widest gap between each rectangle (T, 4, 2) and each polygon.
 
-        `margin`: one for all rectangles, or one per rectangle (T,). Separating-axis test on the
-        polygon's normals and the rectangle's two axes. A gap along an axis is at most the true
-        distance, so `False` proves the margin is kept.
+        Separating-axis test on the polygon's normals and the rectangle's two axes: a gap along
+        an axis is at most the true distance, so a gap above a margin proves the margin kept
+        (<= 0: they may touch).
         """
         A, b, V = self._pA[subset], self._pb[subset], self._pv[subset]
         P, F, T = len(A), A.shape[1], len(corners)
-        margin = np.broadcast_to(np.asarray(margin, dtype=float), (T,))[:, None]
         # Plain matrix products (einsum is slow at these sizes).
         facet = (corners.reshape(-1, 2) @ A.reshape(-1, 2).T).reshape(T, 4, P, F) - b
-        apart = (facet.min(axis=1) > margin[..., None]).any(axis=2).T             # (P, T)
+        gap = facet.min(axis=1).max(axis=2).T                                        # (P, T)
         edges = corners[:, [1, 2]] - corners[:, [0, 1]]                              # (T, 2, 2)
         axes = edges / np.linalg.norm(edges, axis=2, keepdims=True)
         lo = np.einsum('tak,tak->ta', corners[:, [0, 1]], axes)
         hi = np.einsum('tak,tak->ta', corners[:, [1, 2]], axes)
         proj = (V.reshape(-1, 2) @ axes.reshape(-1, 2).T).reshape(P, F, T, 2)
-        apart |= ((proj.min(axis=1) > hi + margin) | (proj.max(axis=1) < lo - margin)).any(axis=2)
-        return ~apart
+        return np.maximum(gap, np.maximum(proj.min(axis=1) - hi, lo - proj.max(axis=1)).max(axis=2))
+
+    def touches(self, corners: np.ndarray, subset: np.ndarray, margin) -> np.ndarray:
+        """Return (len(subset), T) whether each rectangle (T, 4, 2) may come within `margin` of each polygon.
+
+        `margin`: one for all rectangles, or one per rectangle (T,). `False` proves the margin
+        is kept (see `gaps`).
+        """
+        margin = np.broadcast_to(np.asarray(margin, dtype=float), (len(corners),))
+        return ~(self.gaps(corners, subset) > margin)
 
     def signed_distance(self, points: np.ndarray, subset: Optional[np.ndarray] = None) -> np.ndarray:
         """(len(polygons) or len(subset), M) exact signed distances of points (M, 2)."""

@@ -277,10 +277,10 @@ class MpcController:
         self._slot_facets: List[np.ndarray] = []
         self._previous_input = np.zeros(2)
         self._stop: Optional[CertifiedStop] = None
+        self._stop_margin = self.params.stop_margin
         # (time it takes effect, speed, steer) of the latest commands, for the state prediction.
         self._commands: deque = deque(maxlen=4)
 
-    # --- obstacles ----------------------------------------------------------------------
     def warm_up(self) -> None:
         """Step every problem once, past as many obstacles as it has slots, then forget those steps.
 
@@ -305,6 +305,7 @@ class MpcController:
         self.fallbacks, self.solve_failures, self.accepted_unconverged, self.stops_past_moving = counters
         self.reset()
 
+    # --- obstacles ----------------------------------------------------------------------
 
     def _pack(self, obstacles, ids, motion: Optional['ObstacleMotion'] = None,
               now: float = 0.0) -> Tuple[PackedPolygons, list]:
@@ -394,6 +395,31 @@ class MpcController:
         score = (points @ poly.A.T - poly.b).max(axis=0)
         return np.sort(np.argsort(-score)[:S])
 
+    def _hold_margin(self, state: np.ndarray, checked: np.ndarray) -> None:
+        """Set the margin the stops keep this step: stop_margin, or less where the car has less now.
+
+        A car inside stop_margin (an obstacle seen nearer than before, a stop that ran long)
+        has no stop that keeps it, and braking alone would hold it there for good; its stops
+        keep the gap it has instead, so it never comes nearer while the OCP takes it out.
+        """
+        margin = self.params.stop_margin
+        if len(checked):
+            gap = self._packed.gaps(footprint_corners(self.vehicle, state[None]), checked).min()
+            margin = min(margin, max(float(gap) - PLAN_CHECK_SLACK, 0.0))
+        self._stop_margin = margin
+
+    def _slot_sets(self, state: np.ndarray, A: np.ndarray, b: np.ndarray,
+                   polygons: Sequence[ConvexPolygon]) -> List[ConvexPolygon]:
+        """Return what each slot's halfspaces A (K, S, 2), b (K, S) keep the car out of, near it.
+
+        That is the kept facets' intersection, larger than the slot's polygon and possibly
+        unbounded: it is cut to a square around the car that holds its points within reach
+        (the slot's polygon lies within reach).
+        """
+        reach = self.check_radius + self.vehicle.length
+        square = ConvexPolygon.rectangle(state[0], state[1], 2 * reach, 2 * reach)
+        return [square.clipped(A[s], b[s]) or polygons[s] for s in range(len(polygons))]
+
     # --- the step -----------------------------------------------------------------------
 
     def step(self, state, reference, obstacles: Sequence, now: float, ids: Optional[Sequence] = None,
@@ -413,6 +439,7 @@ class MpcController:
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(reference)) and math.isfinite(now)):
             packed, ids = self._pack(obstacles, ids, motion, now if math.isfinite(now) else 0.0)
             checked = self._in_range(self.cover.centres(np.nan_to_num(state)), packed, ids)[1]
+            self._hold_margin(np.nan_to_num(state), checked)
             return self._fallback(np.nan_to_num(state), now, 'nan_input', checked, allow_plan=False)
         if state_time is not None and state_time < now:
             state = predict_state(veh, state, state_time, now, self._commands)
@@ -424,6 +451,7 @@ class MpcController:
         ahead = self.cover.centres(guess)                               # (N+1, D, 2)
         packed, ids = self._pack(obstacles, ids, motion, now)
         nearby, checked = self._in_range(self.cover.centres(state), packed, ids, ahead=ahead)
+        self._hold_margin(state, checked)
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
@@ -456,14 +484,20 @@ class MpcController:
                 old = self._slot_facets[t]
                 position = {f: i for i, f in enumerate(old)}
                 facet_source[s, :len(facets)] = [position.get(f, -1) for f in facets]
-        polygons = [poly for _, _, poly, _, _ in ordered]
         disc = np.array([d for _, _, _, d, _ in ordered]).reshape(-1, len(self.cover.offsets))
-        h = problem.block.distances(state, polygons, disc)
-        warm = problem.warm_start(state, self._previous_input, guess, A, b,
-                                  self._last if self._plan_age(now) is not None else None,
+        polygons = [poly for _, _, poly, _, _ in ordered]
+        h, m = problem.block.decay_start(problem.block.distances(state, polygons, disc),
+                                         problem.block.reach(state, self._slot_sets(state, A, b[:, 0], polygons)))
+        fresh = self._plan_age(now) is not None
+        if not fresh and p.solver != 'ipopt_default':
+            # A cold start where the car is, braking: the reference's poses lie where it is not
+            # (after a run of lost solves, often far ahead of a car that stands), and from there
+            # the solver ran out of iterations on states that standing still already solves.
+            guess = rollout(veh, state, np.zeros((0, 2)), p.horizon, float(self._previous_input[1]), p.dt)
+        warm = problem.warm_start(state, self._previous_input, guess, A, b, self._last if fresh else None,
                                   slot_source, facet_source)
         try:
-            sol = problem.solve(state, self._previous_input, reference, A, b, h, warm)
+            sol = problem.solve(state, self._previous_input, reference, A, b, h, m, warm)
         except RuntimeError as err:   # CasADi raises on evaluation errors; never let it escape
             self.solve_failures['exception'] += 1
             return self._fallback(state, now, 'solver_exception', checked,
@@ -534,7 +568,8 @@ class MpcController:
         arc_time = self._plan_times[longest - 1] + arc_times(veh, sol.states[longest, 2], arc)
         last, last_time = self._last_command_stop(state, sol.inputs[0])
         plan = sol.states[1:]
-        margins = np.concatenate([np.full(len(plan), PLAN_CHECK_SLACK), np.full(len(arc) + len(last), p.stop_margin)])
+        margins = np.concatenate([np.full(len(plan), PLAN_CHECK_SLACK),
+                                  np.full(len(arc) + len(last), self._stop_margin)])
         if self._clear(np.vstack([plan, arc, last]), np.concatenate([self._plan_times, arc_time, last_time]),
                        checked, margins):
             return '', CertifiedStop(now, sol.inputs[:longest].copy(), steer)
@@ -569,7 +604,7 @@ class MpcController:
         a walker's way is struck there.
         """
         arc = stopping_arc(self.vehicle, state, float(self._previous_input[1]), self.params.stop_check_spacing)
-        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self.params.stop_margin, stand=True)
+        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self._stop_margin, stand=True)
 
     def _certify(self, sol: Solution, checked: np.ndarray, now: float, moving: bool = True) -> Optional[CertifiedStop]:
         """Return the longest certified stop the plan leaves; None when it leaves no way to stop.
@@ -582,7 +617,7 @@ class MpcController:
             steer = float(sol.inputs[j - 1, 1])
             arc = stopping_arc(self.vehicle, sol.states[j], steer, p.stop_check_spacing)
             if self._clear(arc, self._plan_times[j - 1] + arc_times(self.vehicle, sol.states[j, 2], arc), checked,
-                           p.stop_margin, moving):
+                           self._stop_margin, moving):
                 return CertifiedStop(now, sol.inputs[:j].copy(), steer)
         return None
 
@@ -594,7 +629,7 @@ class MpcController:
 
     def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray, moving: bool = True) -> bool:
         """Whether the command of input u leaves a clear stop even if no command follows it."""
-        return self._clear(*self._last_command_stop(state, u), checked, self.params.stop_margin, moving)
+        return self._clear(*self._last_command_stop(state, u), checked, self._stop_margin, moving)
 
     def _clear(self, states: np.ndarray, times: np.ndarray, checked: np.ndarray, margin=PLAN_CHECK_SLACK,
                moving_too: bool = True, stand: bool = False) -> bool:
@@ -658,7 +693,7 @@ class MpcController:
                 tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing)
                 tail_time = self._plan_times[len(rest) - 1] + arc_times(veh, horizon[len(rest), 2], tail)
                 if (self._clear(horizon[1:len(rest) + 1], self._plan_times[:len(rest)], checked)
-                        and self._clear(tail, tail_time, checked, p.stop_margin)
+                        and self._clear(tail, tail_time, checked, self._stop_margin)
                         and self._survives_as_last(state, rest[0], checked)):
                     return self._command(rest[0], state, horizon, status or reason, solve_time,
                                          iterations, reason, obstacles, now)
@@ -671,7 +706,7 @@ class MpcController:
         # the car keeps the steering it has, so its stop is checked with that one.
         steer = float(self._previous_input[1])
         arc = stopping_arc(veh, state, steer, p.stop_check_spacing)
-        if not self._clear(arc, arc_times(veh, state[2], arc), checked, p.stop_margin):
+        if not self._clear(arc, arc_times(veh, state[2], arc), checked, self._stop_margin):
             self.fallbacks['no_clear_stop'] += 1
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)

@@ -199,11 +199,12 @@ _STAGE_CONS = ('dyn', 'init', 'steer_rate')
 class MpcProblem:
     """The OCP for one formulation and solver with `slots` obstacle slots, built once.
 
-    `solve(state, previous_input, reference, A, b, h, warm)`: state [x, y, v, theta], previous
+    `solve(state, previous_input, reference, A, b, h, m, warm)`: state [x, y, v, theta], previous
     input [a, delta], reference (N+1, 4) of [x, y, v, theta], halfspaces A (K, S, 2) of the K
     slots with their offsets b (K, N_CBF + 1, S) at each step 0..N_CBF (where each obstacle is
-    predicted to be then, grown by its uncertainty), h (K, D) the exact distances at the current
-    state (see `distances`), warm the (w, lam_g, lam_x) of `warm_start`.
+    predicted to be then, grown by its uncertainty), h (K, D) the distances at the current state
+    and m (K, D) the margins kept this step (see `decay_start`), warm the (w, lam_g, lam_x) of
+    `warm_start`.
     """
 
     def __init__(self, params: MpcParams, vehicle: VehicleParams, slots: int):
@@ -230,7 +231,8 @@ class MpcProblem:
         # horizon; a static one has the same b at every step.
         b = ca.SX.sym('b', K * S, Nc + 1)
         h = ca.SX.sym('h', K * D)
-        params = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(A), ca.vec(b), h)
+        m = ca.SX.sym('m', K * D)
+        params = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(A), ca.vec(b), h, m)
 
         w, lbw, ubw = [], [], []
         g, lbg, ubg = [], [], []
@@ -276,7 +278,7 @@ class MpcProblem:
             path.append(('steer_rate', Uk[1] - Xk[5], 1, -rate, rate))
             if 1 <= k <= Nc and K > 0:
                 omega = var('omega', k, (K, D), 0.0, np.inf)
-                extra, blocks = self.block.stage(k, K, S, Xk, Xprev, A, b, h, omega, var)
+                extra, blocks = self.block.stage(k, K, S, Xk, Xprev, A, b, h, m, omega, var)
                 nu_k += K * D + extra
                 path.extend(blocks)
                 cost += p.weight_slack * ca.sumsqr(omega - 1)
@@ -433,10 +435,10 @@ class MpcProblem:
         w[lay['omega'][:, slot]] = 1.0
         self.block.initial_duals(w, lay, self.layout.stages, slot, states, A, b)
 
-    def solve(self, state, previous_input, reference, A, b, h, warm) -> Solution:
+    def solve(self, state, previous_input, reference, A, b, h, m, warm) -> Solution:
         # b (K, N_CBF + 1, S) as the column-major (K S, N_CBF + 1) parameter: step by step.
         p = np.concatenate([state, previous_input, reference.ravel(),
-                            A.reshape(-1, 2).ravel(order='F'), b.transpose(1, 0, 2).ravel(), h.ravel()])
+                            A.reshape(-1, 2).ravel(order='F'), b.transpose(1, 0, 2).ravel(), h.ravel(), m.ravel()])
         self._in['p'][:], self._in['x0'][:], self._in['lam_g0'][:], self._in['lam_x0'][:] = p, *warm
         start = time.perf_counter()
         self._run()

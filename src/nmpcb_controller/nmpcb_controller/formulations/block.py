@@ -20,6 +20,8 @@ import numpy as np
 from nmpcb_common.geometry import ConvexPolygon
 from nmpcb_common.vehicle import VehicleParams
 
+# How much nearer than it is now a car inside its margin may plan to come: the solver's tolerance.
+HOLD_TOLERANCE = 1e-3
 # (constraint name, expression, index shape, lower bound, upper bound)
 Constraint = Tuple[str, ca.SX, object, float, float]
 # var(name, stage, shape, lower, upper) -> a new decision variable of the OCP
@@ -91,14 +93,15 @@ class ObstacleBlock:
     def __init__(self, params, vehicle: VehicleParams):
         self.params, self.vehicle = params, vehicle
 
-    def stage(self, k: int, slots: int, facets: int, Xk, Xprev, A, b, h, omega,
+    def stage(self, k: int, slots: int, facets: int, Xk, Xprev, A, b, h, m, omega,
               var: NewVariable) -> Tuple[int, List[Constraint]]:
         """Return the block's variables and constraints at step k.
 
         The variables come as the number of new entries, made with `var`; the constraints are
-        for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S, N_CBF + 1), h (K columns)
-        are the OCP's parameters, omega (K columns) the relaxation of each slot's distances, Xk and
-        Xprev the stage states. Column k of b holds the offsets of step k, where each obstacle is
+        for `slots` obstacles of `facets` halfspaces: A (K S, 2), b (K S, N_CBF + 1), h and m (K
+        columns: the distances now and the margins this step, see `decay_start`) are the OCP's
+        parameters, omega (K columns) the relaxation of each slot's distances, Xk and Xprev the
+        stage states. Column k of b holds the offsets of step k, where each obstacle is
         predicted to be then (the same at every step for a static one).
         """
         raise NotImplementedError
@@ -109,6 +112,26 @@ class ObstacleBlock:
         `disc` (len(polygons), discs) are the cover discs' centre distances, already measured.
         """
         return disc.reshape(-1, self.columns)
+
+    def reach(self, state: np.ndarray, sets: Sequence[ConvexPolygon]) -> np.ndarray:
+        """Return (len(sets), columns) the most each distance of the constraint can be at `state`.
+
+        `sets` are what each slot's halfspaces keep the car out of now: the constraint bounds the
+        distance to them, which can be less than h (the facets kept make a larger obstacle, and
+        a shared dual bounds more than one point).
+        """
+        raise NotImplementedError
+
+    def decay_start(self, h: np.ndarray, reach: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Return (h, m) (K, columns): what each distance decays from and the margin it keeps, this step.
+
+        A car inside a margin by what the constraint can reach (an obstacle seen nearer than
+        before, a stop that ran long) cannot regain it in one step, so with its own margin no
+        solve is feasible and the car stays braked. There it keeps the distance it has while
+        the tracking takes it out; its margin comes back as it leaves.
+        """
+        inside = reach < self.margins
+        return np.where(inside, reach, h), np.where(inside, reach - HOLD_TOLERANCE, self.margins)
 
     def initial_duals(self, w: np.ndarray, index: dict, stages: dict, slot: int, states: np.ndarray,
                       A: np.ndarray, b: np.ndarray) -> None:

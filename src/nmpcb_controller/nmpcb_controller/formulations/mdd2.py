@@ -6,7 +6,9 @@ dual:
     -g^T mu + (A t(x_k) - b)^T lam - m >= omega gamma^k (h_i - m),
     G^T mu + R(theta)^T A^T lam = 0,  ||A^T lam|| <= 1,  lam, mu >= 0,
 
-with m the clearance margin and h_i the rectangle's distance at the current state.
+with m the clearance margin and h_i the rectangle's distance at the current state; where the
+rectangle is already nearer than m to what the kept facets bound, m and h are the distance it
+has (`decay_start`).
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ class Block(ObstacleBlock):
         self._g = np.array([vehicle.length / 2, vehicle.width / 2, vehicle.length / 2, vehicle.width / 2])
         self._centre_offset = vehicle.centre_offset
 
-    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, omega, var):
+    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, m, omega, var):
         K, S = slots, facets
         bound = self.params.dual_bound
         lam = var('lam', k, (K, S), 0.0, bound)
@@ -40,12 +42,11 @@ class Block(ObstacleBlock):
         th = Xk[3]
         rot_t = ca.vertcat(ca.horzcat(ca.cos(th), ca.sin(th)), ca.horzcat(-ca.sin(th), ca.cos(th)))
         cbf, sep, norm = [], [], []
-        m = self.margins[0]
         for i in range(K):
             Ai, bi = A[i * S:(i + 1) * S, :], b[i * S:(i + 1) * S, k]
             li, mi = lam[i * S:(i + 1) * S], mu[i * 4:(i + 1) * 4]
             dist = -ca.dot(self._g, mi) + ca.dot(ca.mtimes(Ai, centre) - bi, li)
-            cbf.append(dist - m - omega[i] * decay * (h[i] - m))
+            cbf.append(dist - m[i] - omega[i] * decay * (h[i] - m[i]))
             sep.append(ca.mtimes(G.T, mi) + ca.mtimes(rot_t, ca.mtimes(Ai.T, li)))
             norm.append(ca.sumsqr(ca.mtimes(Ai.T, li)))
         return K * (S + 4), [('cbf', ca.vertcat(*cbf), (K, 1), 0.0, np.inf),
@@ -53,8 +54,11 @@ class Block(ObstacleBlock):
                              ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]
 
     def distances(self, state, polygons, disc):
+        return self.reach(state, polygons)
+
+    def reach(self, state, sets):
         rect = self.vehicle.footprint(state[0], state[1], state[3])
-        return np.array([polygon_distance(rect, poly) for poly in polygons]).reshape(-1, 1)
+        return np.array([polygon_distance(rect, s) for s in sets]).reshape(-1, 1)
 
     def initial_duals(self, w, index, stages, slot, states, A, b):
         steps = stages['lam']

@@ -27,7 +27,9 @@ class Block(ObstacleBlock):
         kappa = self.params.dcbf_sharpness
         return ca.log(ca.sum1(ca.exp(kappa * (ca.mtimes(Ai, c) - bi)))) / kappa
 
-    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, omega, var):
+    def stage(self, k, slots, facets, Xk, Xprev, A, b, h, m, omega, var):
+        # The decay runs from the previous stage's own smooth distance, so the first step never
+        # asks for more than the car has; neither h nor m enters.
         K, S, D = slots, facets, self.columns
         cbf = []
         for i in range(K):
@@ -39,3 +41,7 @@ class Block(ObstacleBlock):
                 hp = self._smooth_distance(Ai, bp, point_on_axis(Xprev, self.cover.offsets[j]))
                 cbf.append(hk - m - omega[i * D + j] * self.params.gamma * (hp - m))
         return 0, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf)]
+
+    def reach(self, state, sets):
+        # Its first step decays from the measured state's own distance: never more than it has.
+        return np.full((len(sets), self.columns), np.inf)
