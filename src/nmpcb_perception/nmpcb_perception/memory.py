@@ -355,7 +355,7 @@ class ObstacleMemory:
         self.stats.dropped_crossing_free_space += int(((run_v.size > 0) & crossed[:run_count]).sum())
         join_ok = (shapes.spread[join_first:] <= self.band) & (join_v.size > 0) & ~crossed[run_count:]
         leaves_stray = shapes.stray & (source < n_fresh) & (group >= join_first)
-        join_ok[np.unique(group[leaves_stray]) - join_first] = False
+        join_ok[group[leaves_stray] - join_first] = False
         joined_piece, joined_run = self._choose_joins(join_piece, join_run, join_ok, count, run_count)
 
         # The new memory: every new piece (as its join, where it joined a run), the runs left

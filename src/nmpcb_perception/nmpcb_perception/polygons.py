@@ -17,6 +17,7 @@ over pieces.
 """
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Tuple
 
 import numpy as np
@@ -35,7 +36,11 @@ class Ragged:
     def __init__(self, flat: np.ndarray, size: np.ndarray):
         self.flat = flat
         self.size = size
-        self.start = np.cumsum(size) - size
+
+    @cached_property
+    def start(self) -> np.ndarray:
+        # Most Ragged are intermediate results that never index a polygon.
+        return np.cumsum(self.size) - self.size
 
     def __len__(self) -> int:
         return len(self.size)
@@ -110,25 +115,33 @@ def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     """
     side = poly[..., 0] * halfplane[:, None, 0] + poly[..., 1] * halfplane[:, None, 1] - halfplane[:, None, 2]
     inside = side <= 0
-    nxt_side = np.roll(side, -1, axis=1)
+    nxt = _cyclic_shift(poly.shape[1], 1)
+    nxt_side = side[:, nxt]
     crossing = inside != (nxt_side <= 0)
     with np.errstate(divide='ignore', invalid='ignore'):
         t = np.where(crossing, side / (side - nxt_side), 0.0)
-    cut = poly + t[..., None] * (np.roll(poly, -1, axis=1) - poly)
     # Each edge gives its start (if inside), then its crossing (if any).
-    out = np.stack([poly, cut], axis=2).reshape(len(poly), -1, 2)
+    out = np.empty((len(poly), poly.shape[1], 2, 2))
+    out[:, :, 0] = poly
+    out[:, :, 1] = poly + t[..., None] * (poly[:, nxt] - poly)
+    out = out.reshape(len(poly), -1, 2)
     kept = np.stack([inside, crossing], axis=2).reshape(len(poly), -1)
     # Fill each dropped slot with the last kept vertex before it, cyclically, keeping the order.
     slots = np.arange(kept.shape[1])
     source = np.maximum.accumulate(np.where(kept, slots, -1), axis=1)
     final_kept = kept.shape[1] - 1 - np.argmax(kept[:, ::-1], axis=1)
     source = np.where(source < 0, final_kept[:, None], source)
-    return np.take_along_axis(out, source[..., None], axis=1), kept.any(axis=1)
+    return out[np.arange(len(poly))[:, None], source], kept.any(axis=1)
+
+
+def _cyclic_shift(n: int, step: int) -> np.ndarray:
+    """Index of the vertex `step` slots on from each vertex of an n-gon (np.roll is slower for these small arrays)."""
+    return (np.arange(n) + step) % n
 
 
 def _distinct(poly: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """Which slots of padded polygons hold distinct vertices (none for polygons not alive)."""
-    step = np.hypot(*(poly - np.roll(poly, 1, axis=1)).transpose(2, 0, 1))
+    step = np.hypot(*(poly - poly[:, _cyclic_shift(poly.shape[1], -1)]).transpose(2, 0, 1))
     return (step > _DUPLICATE) & alive[:, None]
 
 

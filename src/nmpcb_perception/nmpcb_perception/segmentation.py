@@ -107,7 +107,8 @@ class _Chain:
         angle = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
         idx, owner = expand_ranges(first, last)
         d = self.points[idx] - m[owner, :2]
-        s = np.cos(angle)[owner] * d[:, 1] - np.sin(angle)[owner] * d[:, 0]
+        normal = np.column_stack([-np.sin(angle), np.cos(angle)])[owner]
+        s = normal[:, 0] * d[:, 0] + normal[:, 1] * d[:, 1]
         starts = np.cumsum(count) - count
         return np.maximum.reduceat(s, starts) - np.minimum.reduceat(s, starts), idx, owner, starts
 
