@@ -23,12 +23,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon, wrap_angle
-from nmpcb_perception.polygons import HALFPLANES, Ragged, band_polygons, ray_entry
+from nmpcb_perception.polygons import HALFPLANES, Polygons, Ragged, band_polygons, ray_entry
 from nmpcb_perception.segmentation import expand_ranges, line_fit
 from nmpcb_perception.view import ScanView
 
@@ -72,6 +72,14 @@ class Obstacles:
     def polygon(self, k: int) -> TrackedPolygon:
         return TrackedPolygon(int(self.ids[k]), self.vertices.polygon(k), float(self.last_seen[k]))
 
+    def polygons(self, which: List[int]) -> List[TrackedPolygon]:
+        """Return polygon(k) for each k of which."""
+        flat = self.vertices.flat
+        which = np.array(which, dtype=int)
+        start, size = self.vertices.start[which].tolist(), self.vertices.size[which].tolist()
+        return [TrackedPolygon(i, flat[a:a + n], t) for i, a, n, t in
+                zip(self.ids[which].tolist(), start, size, self.last_seen[which].tolist())]
+
 
 @dataclass
 class _Tracks:
@@ -85,7 +93,7 @@ class _Tracks:
     owner: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     halfplanes: np.ndarray = field(default_factory=lambda: np.zeros((0, HALFPLANES, 3)))
-    vertices: Ragged = field(default_factory=Ragged.empty)
+    vertices: Polygons = field(default_factory=Polygons.empty)
 
 
 @dataclass
@@ -93,7 +101,7 @@ class Shapes:
     """Polygons (laser frame) of groups of returns, built in one batch."""
 
     halfplanes: np.ndarray    # (K, 6, 3)
-    vertices: Ragged
+    vertices: Polygons
     spread: np.ndarray        # (K,) width of each group's returns across its line
     order: np.ndarray         # sorts the returns of each group along its line
     stray: np.ndarray         # (P,) returns farther than the spread from their group's polygon
@@ -124,13 +132,15 @@ def _moved(h: np.ndarray, rotation: np.ndarray, shift: np.ndarray) -> np.ndarray
 def _starts(owner: np.ndarray, count: int) -> Tuple[np.ndarray, np.ndarray]:
     """Start and size of each group in an owner-sorted array."""
     size = np.bincount(owner, minlength=count)
-    return np.cumsum(size) - size, size
+    return size.cumsum() - size, size
 
 
-def group_bearing_span(points: np.ndarray, owner: np.ndarray, count: int) -> Tuple[np.ndarray, np.ndarray]:
-    """Smallest and largest bearing (rad) of each non-empty group's points, seen from the origin."""
+def group_bearing_span(points: np.ndarray, owner: np.ndarray, starts: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest bearing (rad) of each non-empty group's points, seen from the origin.
+
+    starts: where each group begins in the owner-sorted points.
+    """
     bearing = np.arctan2(points[:, 1], points[:, 0])
-    starts, _ = _starts(owner, count)
     ref = bearing[starts]
     rel = wrap_angle(bearing - ref[owner])
     return ref + np.minimum.reduceat(rel, starts), ref + np.maximum.reduceat(rel, starts)
@@ -177,7 +187,7 @@ def classify_points(points: np.ndarray, view: ScanView, reobserve: float) -> Tup
     return status, np.where(seen, piece, -1)
 
 
-def crosses_free_space(h: np.ndarray, vertices: Ragged, view: ScanView) -> np.ndarray:
+def crosses_free_space(h: np.ndarray, vertices: Polygons, view: ScanView) -> np.ndarray:
     """For each polygon, whether a beam of the scan passes through it before its return.
 
     Polygons are in the laser frame (size 0: none, never crossing); a no-return beam counts
@@ -187,8 +197,11 @@ def crosses_free_space(h: np.ndarray, vertices: Ragged, view: ScanView) -> np.nd
     real = np.flatnonzero(vertices.size > 0)
     if not len(real):
         return crossed
-    lo, hi = group_bearing_span(vertices.flat, np.repeat(np.arange(len(real)), vertices.size[real]),
-                                len(real))
+    corners = vertices.corners[real]
+    bearing = np.arctan2(corners[..., 1], corners[..., 0])
+    ref = bearing[:, 0]
+    rel = wrap_angle(bearing - ref[:, None])
+    lo, hi = ref + rel.min(axis=1), ref + rel.max(axis=1)
     h = h[real]
     inside = np.all(h[..., 2] > 0, axis=1)
     which, beam = view.beam_windows(lo, hi)
@@ -247,10 +260,11 @@ class ObstacleMemory:
         ids of those returns are `Shapes.lone`.
         """
         if count == 0:
-            return Shapes(np.zeros((0, HALFPLANES, 3)), Ragged.empty(), np.zeros(0),
+            return Shapes(np.zeros((0, HALFPLANES, 3)), Polygons.empty(), np.zeros(0),
                           np.zeros(0, dtype=int), np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
-        fit = line_fit(points, owner, count)
-        lo, hi = group_bearing_span(points, owner, count)
+        starts, size = _starts(owner, count)
+        fit = line_fit(points, owner, starts, size)
+        lo, hi = group_bearing_span(points, owner, starts)
         half_beam = 0.5 * view.angle_increment
         lo, hi = lo - half_beam, hi + half_beam
         # A return's nearest point on the front face is straight behind it; where that lies
@@ -260,15 +274,19 @@ class ObstacleMemory:
         rel = wrap_angle(np.arctan2(foot[:, 1], foot[:, 0]) - lo[owner])
         stray = (rel < 0) | (rel > (hi - lo)[owner])
         lone, lone_points = self._lone_returns(points, stray, source)
-        # A lone return's polygon: the band straight behind it, across its own beam.
-        radial = lone_points / np.hypot(*lone_points.T)[:, None]
-        bearing = np.arctan2(lone_points[:, 1], lone_points[:, 0])
-        zero = np.zeros(len(lone))
-        h, vertices = band_polygons(
-            np.vstack([fit.mean, lone_points]), np.vstack([fit.normal, radial]),
-            np.concatenate([fit.s_hi, zero]), np.concatenate([fit.u_lo, zero]),
-            np.concatenate([fit.u_hi, zero]), np.concatenate([lo, bearing - half_beam]),
-            np.concatenate([hi, bearing + half_beam]), self.thickness, 0.5 * self.thickness)
+        if len(lone):
+            # A lone return's polygon: the band straight behind it, across its own beam.
+            radial = lone_points / np.hypot(*lone_points.T)[:, None]
+            bearing = np.arctan2(lone_points[:, 1], lone_points[:, 0])
+            zero = np.zeros(len(lone))
+            h, vertices = band_polygons(
+                np.vstack([fit.mean, lone_points]), np.vstack([fit.normal, radial]),
+                np.concatenate([fit.s_hi, zero]), np.concatenate([fit.u_lo, zero]),
+                np.concatenate([fit.u_hi, zero]), np.concatenate([lo, bearing - half_beam]),
+                np.concatenate([hi, bearing + half_beam]), self.thickness, 0.5 * self.thickness)
+        else:
+            h, vertices = band_polygons(fit.mean, fit.normal, fit.s_hi, fit.u_lo, fit.u_hi, lo, hi,
+                                        self.thickness, 0.5 * self.thickness)
         return Shapes(h, vertices, fit.s_hi - fit.s_lo, np.lexsort((fit.along, owner)), stray, lone)
 
     @staticmethod
@@ -280,6 +298,8 @@ class ObstacleMemory:
         if source is None:
             return np.zeros(0, dtype=int), np.zeros((0, 2))
         candidates = np.flatnonzero(stray & (source >= 0))
+        if not len(candidates):
+            return np.zeros(0, dtype=int), np.zeros((0, 2))
         ids, first = np.unique(source[candidates], return_index=True)
         return ids, points[candidates[first]]
 
@@ -335,7 +355,8 @@ class ObstacleMemory:
         source, group = source[grouped], group[grouped]
         total = join_first + len(join_run)
         # A new return its piece's polygon leaves uncovered gets a polygon of its own.
-        shapes = self.build(np.vstack([points, run_points])[source], group, total, view,
+        pool_points = np.concatenate([points, run_points])
+        shapes = self.build(pool_points[source], group, total, view,
                             source=np.where(group < count, source, -1))
         strays = shapes.lone
 
@@ -347,8 +368,8 @@ class ObstacleMemory:
         run_h = np.concatenate([_moved(tracks.halfplanes[run_track[unchanged]], rotation.T, shift),
                                 shapes.halfplanes[count:join_first]])[run_order]
         run_v = tracks.vertices.take(run_track[unchanged]).mapped(rotation.T, shift) \
-            .concat(shapes.vertices.take(np.arange(count, join_first))).take(run_order)
-        join_v = shapes.vertices.take(np.arange(join_first, total))
+            .concat(shapes.vertices.take(slice(count, join_first))).take(run_order)
+        join_v = shapes.vertices.take(slice(join_first, total))
         crossed = crosses_free_space(np.concatenate([run_h, shapes.halfplanes[join_first:total]]),
                                      run_v.concat(join_v), view)
         run_ok = (run_v.size > 0) & ~crossed[:run_count]
@@ -369,26 +390,25 @@ class ObstacleMemory:
         piece_idx, piece_own = expand_ranges(g_start[piece_group],
                                              g_start[piece_group] + g_size[piece_group] - 1)
         run_idx, run_own = expand_ranges(r_start[standing], r_start[standing] + r_size[standing] - 1)
-        pool_points = np.vstack([points, run_points])
         pool_stamp = np.concatenate([np.full(n_fresh, stamp), run_stamp])
         new_source = np.concatenate([sorted_source[piece_idx], run_idx + n_fresh, strays])
         new_owner = np.concatenate([piece_own, run_own + count,
                                     np.arange(len(strays)) + count + len(standing)])
         ids = np.concatenate([piece_id, self._run_ids(tracks.ids[run_track[standing]], piece_id),
                               self._new_ids(len(strays))]).astype(int)
-        lone = np.arange(total, total + len(strays))
+        lone = slice(total, total + len(strays))
         h = np.concatenate([shapes.halfplanes[piece_group], run_h[standing], shapes.halfplanes[lone]])
-        vertices = shapes.vertices.take(piece_group).concat(run_v.take(standing)) \
-            .concat(shapes.vertices.take(lone))
+        vertices = shapes.vertices.take(piece_group).concat(run_v.take(standing), shapes.vertices.take(lone)) \
+            .mapped(rotation, laser[:2])
 
         new_stamp = pool_stamp[new_source]
-        obstacles = Obstacles(ids=ids, vertices=vertices.mapped(rotation, laser[:2]),
+        obstacles = Obstacles(ids=ids, vertices=vertices.ragged(),
                               halfplanes=_moved(h, rotation, laser[:2]),
                               last_seen=np.maximum.reduceat(new_stamp, _starts(new_owner, len(ids))[0])
                               if len(ids) else np.zeros(0))
         self._tracks = _Tracks(points=pool_points[new_source] @ rotation.T + laser[:2], stamp=new_stamp,
                                owner=new_owner, ids=ids, halfplanes=obstacles.halfplanes,
-                               vertices=obstacles.vertices)
+                               vertices=vertices)
         self.stats.joined = int(joined_run.sum())
         self.stats.remembered_points = len(run_idx)
         self.stats.remembered_polygons = len(standing)
@@ -399,13 +419,16 @@ class ObstacleMemory:
 
         Each track passes its id to one piece; new ids for the rest.
         """
-        piece_id = np.full(count, -1)
+        heir_track = {}   # piece: the track whose id it takes
         has_heir = set()
-        for k in np.argsort(-votes, kind='stable').tolist():
-            t, p = int(vote_track[k]), int(vote_piece[k])
-            if t not in has_heir and piece_id[p] < 0:
+        order = np.argsort(-votes, kind='stable')
+        for t, p in zip(vote_track[order].tolist(), vote_piece[order].tolist()):
+            if t not in has_heir and p not in heir_track:
                 has_heir.add(t)
-                piece_id[p] = track_ids[t]
+                heir_track[p] = t
+        piece_id = np.full(count, -1)
+        if heir_track:
+            piece_id[list(heir_track)] = track_ids[list(heir_track.values())]
         new = piece_id < 0
         piece_id[new] = self._new_ids(int(new.sum()))
         return piece_id
@@ -415,7 +438,8 @@ class ObstacleMemory:
         ids = []
         for track_id in track_ids.tolist():
             if track_id in used:
-                track_id = int(self._new_ids(1)[0])
+                track_id = self._next_id
+                self._next_id += 1
             used.add(track_id)
             ids.append(track_id)
         return np.array(ids, dtype=int)
@@ -426,13 +450,13 @@ class ObstacleMemory:
 
         Returns, per piece, its join's index (-1: none), and per run whether it joined.
         """
-        joined_piece = np.full(count, -1)
-        joined_run = np.zeros(run_count, dtype=bool)
-        for c in np.flatnonzero(join_ok).tolist():
-            p, r = join_piece[c], join_run[c]
+        joined_piece = [-1] * count
+        joined_run = [False] * run_count
+        ok = np.flatnonzero(join_ok)
+        for c, p, r in zip(ok.tolist(), join_piece[ok].tolist(), join_run[ok].tolist()):
             if joined_piece[p] < 0 and not joined_run[r]:
                 joined_piece[p], joined_run[r] = c, True
-        return joined_piece, joined_run
+        return np.array(joined_piece, dtype=int), np.array(joined_run, dtype=bool)
 
     @staticmethod
     def _join_candidates(points, p_start, p_size, run_points, r_start, r_size, run_track,

@@ -56,6 +56,8 @@ class ScanToPolygons:
                                      thickness=params.range_noise)
         self.tracker = Tracker(params.tracking) if params.tracking.enabled else None
         self._last_stamp = -math.inf
+        self._directions_key = None
+        self._directions = None
 
     def add_odometry(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
         """Buffer a base_link pose in odom; returns why it was refused, or None."""
@@ -88,30 +90,35 @@ class ScanToPolygons:
         laser = compose(robot, (p.mount_x, p.mount_y, p.mount_yaw))
 
         beams = classify_beams(scan)
-        ranges = np.asarray(scan.ranges, dtype=float)
-        bearings = scan.bearings
-        valid = np.flatnonzero(beams.valid)
+        ranges = beams.ranges
+        bearings, cos_b, sin_b = self._beam_directions(scan)
+        valid = beams.valid.nonzero()[0]
         r, phi = ranges[valid], bearings[valid]
-        points = r[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
-        no_return_before = np.cumsum(beams.no_return)
-        apart = (no_return_before[valid[1:]] - no_return_before[valid[:-1]] > 0) | \
-            (np.diff(valid) > p.breakpoint_max_skipped_beams + 1)
+        points = np.empty((len(valid), 2))
+        points[:, 0] = r * cos_b[valid]
+        points[:, 1] = r * sin_b[valid]
+        no_return_before = beams.no_return.cumsum()[valid]
+        apart = (no_return_before[1:] - no_return_before[:-1] > 0) | \
+            (valid[1:] - valid[:-1] > p.breakpoint_max_skipped_beams + 1)
         starts = cluster_starts(points, r, phi, apart, p.breakpoint_distance, p.breakpoint_min_incidence)
         first, last = split_and_merge(points, starts, p.range_noise)
         idx, owner = expand_ranges(first, last)
 
-        view = self._view(scan, beams, ranges, bearings, valid, points, starts, first, last)
+        view = self._view(scan, beams, bearings, valid, points, starts, first)
         update = None
         if self.tracker is not None:
-            clusters = clusters_in_odom(points, starts, laser, p.range_noise, scan.angle_increment,
-                                        seen_whole(view, valid, starts))
+            ends = np.empty_like(starts)
+            ends[:-1] = starts[1:]
+            ends[-1:] = len(valid)
+            clusters = clusters_in_odom(points, starts, ends, laser, p.range_noise, scan.angle_increment,
+                                        seen_whole(view, valid, starts, ends))
             update = self.tracker.update(clusters, scan.stamp)
         every = self.memory.update(points[idx], owner, len(first), view, laser, robot[:2], scan.stamp,
                                    forget=None if update is None else update.zones)
         chosen = nearest(every.vertices, robot[:2], p.max_polygons)
         tracks = ObstacleTracks.empty() if update is None else \
             self._tracks_of(every.ids, chosen, np.searchsorted(starts, first, side='right') - 1, update)
-        return ScanResult(scan.stamp, obstacles=[every.polygon(k) for k in chosen], points_kept=len(valid),
+        return ScanResult(scan.stamp, obstacles=every.polygons(chosen), points_kept=len(valid),
                           dropped=beams.dropped, pieces=len(first), total=len(every.ids), laser_pose=laser,
                           tracks=tracks)
 
@@ -132,19 +139,28 @@ class ScanToPolygons:
         return ObstacleTracks(ids=ids[fresh], positions=t.state[row, :2], velocities=t.state[row, 2:],
                               covariances=t.covariance[row, 2:, 2:], moving=t.moving[row])
 
-    def _view(self, scan, beams, ranges, bearings, valid, points, starts, first, last) -> ScanView:
-        b = len(ranges)
-        beam_range = np.where(beams.valid, ranges, np.nan)
+    def _beam_directions(self, scan: LaserScanData):
+        """Return the bearing of each beam, its cosine and its sine (the same for every scan of a sensor)."""
+        key = (scan.angle_min, scan.angle_increment, len(scan.ranges))
+        if key != self._directions_key:
+            bearings = scan.bearings
+            self._directions_key, self._directions = key, (bearings, np.cos(bearings), np.sin(bearings))
+        return self._directions
+
+    def _view(self, scan, beams, bearings, valid, points, starts, first) -> ScanView:
+        b = len(beams.ranges)
+        beam_range = np.where(beams.valid, beams.ranges, np.nan)
         beam_point = np.full((b, 2), np.nan)
         beam_point[valid] = points
         cluster = np.full(b, -1)
         begins = np.zeros(len(valid), dtype=int)
         begins[starts] = 1
-        cluster[valid] = np.cumsum(begins) - 1
+        cluster[valid] = begins.cumsum() - 1
         piece = np.full(b, -1)
-        # A return shared by two pieces (a corner) is looked up as the later piece's.
+        # A return shared by two pieces (a corner) is looked up as the later piece's (the pieces
+        # come in beam order, each from its own first return).
         for_piece = np.zeros(len(valid), dtype=int)
-        np.maximum.at(for_piece, first, np.arange(len(first)))
+        for_piece[first] = np.arange(len(first))
         piece[valid] = np.maximum.accumulate(for_piece) if len(valid) else for_piece
         return ScanView(angle_min=scan.angle_min, angle_increment=scan.angle_increment,
                         full_circle=scan.full_circle, range_min=scan.range_min,
@@ -155,43 +171,50 @@ class ScanToPolygons:
                         min_incidence=self.params.breakpoint_min_incidence)
 
 
-def seen_whole(view: ScanView, valid: np.ndarray, starts: np.ndarray) -> np.ndarray:
+def seen_whole(view: ScanView, valid: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """Whether the beam beside each end of each cluster saw past it (ended farther, or had no return).
 
-    valid: the beams of the returns; starts: each cluster's first return. An end at the edge of
-    a partial field of view, or beside a beam without a reading, is not seen.
+    valid: the beams of the returns; starts, ends: each cluster's first return and the one after
+    its last. An end at the edge of a partial field of view, or beside a beam without a reading,
+    is not seen.
     """
     if not len(starts):
         return np.zeros(0, dtype=bool)
     beams = len(view.beam_range)
-    first = valid[starts]
-    last = valid[np.append(starts[1:], len(valid)) - 1]
-    ends = [(first, first - 1), (last, last + 1)]
-    whole = np.ones(len(starts), dtype=bool)
-    for own, beside in ends:
+    # Both ends of every cluster at once: first ends, then last ends.
+    own = np.concatenate([valid[starts], valid[ends - 1]])
+    beside = own + np.repeat(_BEFORE_AFTER, len(starts))
+    if view.full_circle:
+        inside = True
+        beside %= beams
+    else:
         inside = (beside >= 0) & (beside < beams)
-        if view.full_circle:
-            beside, inside = beside % beams, np.ones(len(own), dtype=bool)
-        free = view.beam_free[np.clip(beside, 0, beams - 1)]
-        whole &= inside & (free > view.beam_range[own])
-    return whole
+        beside = beside.clip(0, beams - 1)
+    seen = inside & (view.beam_free[beside] > view.beam_range[own])
+    return seen[:len(starts)] & seen[len(starts):]
 
 
-def clusters_in_odom(points: np.ndarray, starts: np.ndarray, laser: np.ndarray, range_noise: float,
-                     angle_increment: float, whole: np.ndarray) -> Clusters:
-    """Return the centroid, scatter and radius of each cluster of returns (laser frame, beam order) in odom."""
+_BEFORE_AFTER = np.array([-1, 1])
+
+
+def clusters_in_odom(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, laser: np.ndarray,
+                     range_noise: float, angle_increment: float, whole: np.ndarray) -> Clusters:
+    """Return the centroid, scatter and radius of each cluster of returns (laser frame, beam order) in odom.
+
+    starts, ends: each cluster's first return and the one after its last.
+    """
     if not len(starts):
         return Clusters(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0, dtype=int), np.zeros(0),
                         whole)
-    size = np.diff(np.append(starts, len(points)))
-    owner = np.repeat(np.arange(len(starts)), size)
+    size = ends - starts
+    owner = np.arange(len(starts)).repeat(size)
     centroid = np.add.reduceat(points, starts, axis=0) / size[:, None]
     d = points - centroid[owner]
     scatter = np.add.reduceat(d[:, :, None] * d[:, None, :], starts, axis=0) / size[:, None, None]
     radius = np.sqrt(np.maximum.reduceat(np.einsum('pi,pi->p', d, d), starts)) + range_noise
     c, s = math.cos(laser[2]), math.sin(laser[2])
     rotation = np.array([[c, -s], [s, c]])
-    spacing = np.hypot(*centroid.T) * angle_increment
+    spacing = np.hypot(centroid[:, 0], centroid[:, 1]) * angle_increment
     return Clusters(centroid @ rotation.T + laser[:2], rotation @ scatter @ rotation.T, radius, size, spacing,
                     whole)
 

@@ -25,6 +25,9 @@ import numpy as np
 HALFPLANES = 6
 _NO_CONSTRAINT = np.array([0.0, 0.0, 1.0])
 _DUPLICATE = 1e-7   # m; vertices closer than this are one
+# Two clips of a rectangle, each doubling the slots: room for every vertex a clip can make.
+SLOTS = 16
+_SLOT_INDEX = np.arange(SLOTS)
 
 
 class Ragged:
@@ -39,38 +42,55 @@ class Ragged:
 
     @cached_property
     def start(self) -> np.ndarray:
-        # Most Ragged are intermediate results that never index a polygon.
         return np.cumsum(self.size) - self.size
 
     def __len__(self) -> int:
         return len(self.size)
-
-    @staticmethod
-    def empty() -> 'Ragged':
-        return Ragged(np.zeros((0, 2)), np.zeros(0, dtype=int))
-
-    def take(self, index: np.ndarray) -> 'Ragged':
-        size = self.size[index]
-        owner = np.repeat(np.arange(len(size)), size)
-        offsets = np.cumsum(size) - size
-        rows = self.start[index][owner] + np.arange(size.sum()) - offsets[owner]
-        return Ragged(self.flat[rows], size)
-
-    def concat(self, other: 'Ragged') -> 'Ragged':
-        return Ragged(np.vstack([self.flat, other.flat]), np.concatenate([self.size, other.size]))
-
-    def mapped(self, rotation: np.ndarray, shift: np.ndarray) -> 'Ragged':
-        """Return the polygons moved by y -> rotation y + shift."""
-        return Ragged(self.flat @ rotation.T + shift, self.size)
 
     def polygon(self, k: int) -> np.ndarray:
         a = self.start[k]
         return self.flat[a:a + self.size[k]]
 
 
+class Polygons:
+    """The vertices of many polygons, each in a row of SLOTS slots.
+
+    Polygon k is corners[k, :size[k]]; the slots after them repeat its last vertex, so that a
+    reduction over all slots sees its vertices only (size 0: no polygon, its slots hold anything).
+    Taking, joining and moving them is one array operation each.
+    """
+
+    def __init__(self, corners: np.ndarray, size: np.ndarray):
+        self.corners = corners
+        self.size = size
+
+    def __len__(self) -> int:
+        return len(self.size)
+
+    @staticmethod
+    def empty() -> 'Polygons':
+        return Polygons(np.zeros((0, SLOTS, 2)), np.zeros(0, dtype=int))
+
+    def take(self, index: np.ndarray) -> 'Polygons':
+        return Polygons(self.corners[index], self.size[index])
+
+    def concat(self, *others: 'Polygons') -> 'Polygons':
+        return Polygons(np.concatenate([self.corners, *(o.corners for o in others)]),
+                        np.concatenate([self.size, *(o.size for o in others)]))
+
+    def mapped(self, rotation: np.ndarray, shift: np.ndarray) -> 'Polygons':
+        """Return the polygons moved by y -> rotation y + shift."""
+        # As one (n, 2) product: the same arithmetic, to the bit, as moving the vertices alone.
+        moved = self.corners.reshape(-1, 2) @ rotation.T + shift
+        return Polygons(moved.reshape(self.corners.shape), self.size)
+
+    def ragged(self) -> Ragged:
+        return Ragged(self.corners[_SLOT_INDEX < self.size[:, None]], self.size)
+
+
 def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: np.ndarray,
                   u_hi: np.ndarray, cone_lo: np.ndarray, cone_hi: np.ndarray, thickness: float,
-                  end_margin: float) -> Tuple[np.ndarray, Ragged]:
+                  end_margin: float) -> Tuple[np.ndarray, Polygons]:
     """Halfplanes and counter-clockwise vertices of each piece's polygon.
 
     mean, normal: the piece's line, normal pointing away from the sensor; face: offset of its
@@ -99,12 +119,18 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
     poly, left = _clip(rectangle, h[:, 4])
     poly, still_left = _clip(poly, h[:, 5])
     keep = _distinct(poly, left & still_left)
-    empty = keep.sum(axis=1) < 3
+    size = keep.sum(axis=1)
+    empty = size < 3
     if empty.any():
         h[empty, 4:] = _NO_CONSTRAINT
-        poly[empty] = np.repeat(rectangle[empty], poly.shape[1] // 4, axis=1)
+        poly[empty] = np.repeat(rectangle[empty], SLOTS // 4, axis=1)
         keep = _distinct(poly, np.ones(len(poly), dtype=bool))
-    return h, Ragged(poly[keep], keep.sum(axis=1))
+        size = keep.sum(axis=1)
+    # The kept slots first, in order, then the last of them repeated.
+    rows = np.arange(len(poly))[:, None]
+    order = np.argsort(~keep, axis=1, kind='stable')
+    last_kept = np.minimum(_SLOT_INDEX, size[:, None] - 1)
+    return h, Polygons(poly[rows, order[rows, last_kept]], size)
 
 
 def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -113,36 +139,40 @@ def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     Returns the clipped polygons (K, 2N, 2), padded the same way, and whether any part of each
     was left.
     """
+    k, n = poly.shape[:2]
     side = poly[..., 0] * halfplane[:, None, 0] + poly[..., 1] * halfplane[:, None, 1] - halfplane[:, None, 2]
     inside = side <= 0
-    nxt = _cyclic_shift(poly.shape[1], 1)
+    nxt = _NEXT[n]
     nxt_side = side[:, nxt]
-    crossing = inside != (nxt_side <= 0)
+    crossing = inside != inside[:, nxt]
     with np.errstate(divide='ignore', invalid='ignore'):
         t = np.where(crossing, side / (side - nxt_side), 0.0)
     # Each edge gives its start (if inside), then its crossing (if any).
-    out = np.empty((len(poly), poly.shape[1], 2, 2))
+    out = np.empty((k, n, 2, 2))
     out[:, :, 0] = poly
     out[:, :, 1] = poly + t[..., None] * (poly[:, nxt] - poly)
-    out = out.reshape(len(poly), -1, 2)
-    kept = np.stack([inside, crossing], axis=2).reshape(len(poly), -1)
+    kept = np.empty((k, n, 2), dtype=bool)
+    kept[:, :, 0] = inside
+    kept[:, :, 1] = crossing
+    kept = kept.reshape(k, 2 * n)
     # Fill each dropped slot with the last kept vertex before it, cyclically, keeping the order.
-    slots = np.arange(kept.shape[1])
-    source = np.maximum.accumulate(np.where(kept, slots, -1), axis=1)
-    final_kept = kept.shape[1] - 1 - np.argmax(kept[:, ::-1], axis=1)
+    source = np.maximum.accumulate(np.where(kept, _SLOT_INDEX[:2 * n], -1), axis=1)
+    final_kept = 2 * n - 1 - np.argmax(kept[:, ::-1], axis=1)
     source = np.where(source < 0, final_kept[:, None], source)
-    return out[np.arange(len(poly))[:, None], source], kept.any(axis=1)
+    return out.reshape(k, 2 * n, 2)[np.arange(k)[:, None], source], kept.any(axis=1)
 
 
-def _cyclic_shift(n: int, step: int) -> np.ndarray:
-    """Index of the vertex `step` slots on from each vertex of an n-gon (np.roll is slower for these small arrays)."""
-    return (np.arange(n) + step) % n
+# Index of the vertex after each vertex of an n-gon (np.roll is slower for these small arrays).
+_NEXT = {n: (np.arange(n) + 1) % n for n in (4, 8, 16)}
 
 
 def _distinct(poly: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """Which slots of padded polygons hold distinct vertices (none for polygons not alive)."""
-    step = np.hypot(*(poly - poly[:, _cyclic_shift(poly.shape[1], -1)]).transpose(2, 0, 1))
-    return (step > _DUPLICATE) & alive[:, None]
+    step = poly - poly[:, _PREVIOUS]
+    return (np.hypot(step[..., 0], step[..., 1]) > _DUPLICATE) & alive[:, None]
+
+
+_PREVIOUS = (np.arange(SLOTS) - 1) % SLOTS
 
 
 def ray_entry(h: np.ndarray, directions: np.ndarray, shrink: float = 0.0) -> np.ndarray:

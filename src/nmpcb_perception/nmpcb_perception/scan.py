@@ -50,6 +50,7 @@ def scan_problem(scan: LaserScanData, laser_frame: str) -> Optional[str]:
 
 @dataclass(frozen=True)
 class BeamClasses:
+    ranges: np.ndarray      # (B,) float64
     valid: np.ndarray       # (B,) bool: a return within [range_min, range_max]
     no_return: np.ndarray   # (B,) bool: +Inf, the beam saw free space up to range_max
     dropped: Dict[str, int]
@@ -57,15 +58,14 @@ class BeamClasses:
 
 def classify_beams(scan: LaserScanData) -> BeamClasses:
     r = np.asarray(scan.ranges, dtype=float)
-    nan = np.isnan(r)
-    pos_inf = np.isposinf(r)
-    neg_inf = np.isneginf(r)
-    finite = ~(nan | pos_inf | neg_inf)
-    with np.errstate(invalid='ignore'):
-        below = finite & (r < scan.range_min)
-        above = finite & (r > scan.range_max)
-    valid = finite & ~below & ~above
-    dropped = {DROP_NAN: int(nan.sum()), DROP_POS_INF: int(pos_inf.sum()),
-               DROP_NEG_INF: int(neg_inf.sum()), DROP_BELOW_MIN: int(below.sum()),
-               DROP_ABOVE_MAX: int(above.sum())}
-    return BeamClasses(valid=valid, no_return=pos_inf, dropped=dropped)
+    # NaN fails both comparisons; +Inf and -Inf fail one each, counted apart.
+    valid = (r >= scan.range_min) & (r <= scan.range_max)
+    pos_inf = r == math.inf
+    neg_inf = int(np.count_nonzero(r == -math.inf))
+    n_pos_inf = int(np.count_nonzero(pos_inf))
+    below = int(np.count_nonzero(r < scan.range_min)) - neg_inf
+    above = int(np.count_nonzero(r > scan.range_max)) - n_pos_inf
+    nan = len(r) - int(np.count_nonzero(valid)) - below - above - neg_inf - n_pos_inf
+    dropped = {DROP_NAN: nan, DROP_POS_INF: n_pos_inf, DROP_NEG_INF: neg_inf, DROP_BELOW_MIN: below,
+               DROP_ABOVE_MAX: above}
+    return BeamClasses(ranges=r, valid=valid, no_return=pos_inf, dropped=dropped)

@@ -45,10 +45,12 @@ def cluster_starts(points: np.ndarray, ranges: np.ndarray, bearings: np.ndarray,
 
 def expand_ranges(first: np.ndarray, last: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Return indices first[k]..last[k] (inclusive) of every range, concatenated, and each one's range."""
+    if not len(first):
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     counts = last - first + 1
-    owner = np.repeat(np.arange(len(first)), counts)
-    offsets = np.cumsum(counts) - counts
-    return first[owner] + np.arange(counts.sum()) - offsets[owner], owner
+    ends = counts.cumsum()
+    total = int(ends[-1])
+    return np.arange(total) + (first - ends + counts).repeat(counts), np.arange(len(first)).repeat(counts)
 
 
 class LineFit(NamedTuple):
@@ -62,13 +64,12 @@ class LineFit(NamedTuple):
     s_hi: np.ndarray
 
 
-def line_fit(points: np.ndarray, owner: np.ndarray, count: int) -> LineFit:
-    """Least-squares line of each group of points (groups contiguous and sorted by owner).
+def line_fit(points: np.ndarray, owner: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> LineFit:
+    """Least-squares line of each group of points (groups contiguous and sorted by owner, non-empty).
 
-    A lone point (or coincident points) gets the radial direction as its normal.
+    starts, sizes: where each group begins, and its number of points. A lone point (or
+    coincident points) gets the radial direction as its normal.
     """
-    sizes = np.bincount(owner, minlength=count)
-    starts = np.cumsum(sizes) - sizes
     mean = np.add.reduceat(points, starts, axis=0) / sizes[:, None]
     d = points - mean[owner]
     sxx = np.add.reduceat(d[:, 0] ** 2, starts)
@@ -87,30 +88,39 @@ def line_fit(points: np.ndarray, owner: np.ndarray, count: int) -> LineFit:
                    np.minimum.reduceat(s, starts), np.maximum.reduceat(s, starts))
 
 
+# The products x x, x y, y y of the means that make the central moments from the raw ones.
+_FIRST_FACTOR, _SECOND_FACTOR = np.array([0, 0, 1]), np.array([0, 1, 1])
+
+
 class _Chain:
     """Prefix sums of one scan's returns, for the least-squares line of any index range."""
 
     def __init__(self, points: np.ndarray):
-        self.points = points
-        x, y = points[:, 0], points[:, 1]
-        moments = np.column_stack([x, y, x * x, x * y, y * y])
-        self.prefix = np.vstack([np.zeros(5), np.cumsum(moments, axis=0)])
+        # Contiguous coordinates: gathering from them is cheaper than from the rows of points.
+        self.x, self.y = x, y = points[:, 0].copy(), points[:, 1].copy()
+        moments = np.empty((len(points) + 1, 5))
+        moments[0] = 0.0
+        moments[1:, 0], moments[1:, 1], moments[1:, 2], moments[1:, 3], moments[1:, 4] = x, y, x * x, x * y, y * y
+        self.prefix = moments.cumsum(axis=0)
 
     def spread(self, first: np.ndarray, last: np.ndarray):
         """Width across its least-squares line of each range first..last (inclusive).
 
-        It comes with the gathered indices and their range.
+        It comes with the gathered indices, their range, each range's first gathered index, and
+        the gathered coordinates.
         """
         count = last - first + 1
         m = (self.prefix[last + 1] - self.prefix[first]) / count[:, None]
-        cxx, cxy, cyy = m[:, 2] - m[:, 0] ** 2, m[:, 3] - m[:, 0] * m[:, 1], m[:, 4] - m[:, 1] ** 2
-        angle = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-        idx, owner = expand_ranges(first, last)
-        d = self.points[idx] - m[owner, :2]
-        normal = np.column_stack([-np.sin(angle), np.cos(angle)])[owner]
-        s = normal[:, 0] * d[:, 0] + normal[:, 1] * d[:, 1]
-        starts = np.cumsum(count) - count
-        return np.maximum.reduceat(s, starts) - np.minimum.reduceat(s, starts), idx, owner, starts
+        # Central second moments xx, xy, yy.
+        c = m[:, 2:] - m[:, _FIRST_FACTOR] * m[:, _SECOND_FACTOR]
+        angle = 0.5 * np.arctan2(2 * c[:, 1], c[:, 0] - c[:, 2])
+        ends = count.cumsum()
+        starts = ends - count
+        owner = np.arange(len(first)).repeat(count)
+        idx = np.arange(int(ends[-1])) + (first - starts).repeat(count)
+        x, y = self.x[idx], self.y[idx]
+        s = np.cos(angle)[owner] * (y - m[:, 1][owner]) - np.sin(angle)[owner] * (x - m[:, 0][owner])
+        return np.maximum.reduceat(s, starts) - np.minimum.reduceat(s, starts), idx, owner, starts, x, y
 
 
 def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tuple[np.ndarray, np.ndarray]:
@@ -126,21 +136,20 @@ def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tupl
     last = np.append(first[1:] - 1, n - 1)
     done_first, done_last = [], []
     while len(first):
-        spread, idx, owner, group_start = chain.spread(first, last)
+        spread, idx, owner, group_start, x, y = chain.spread(first, last)
         straight = (last - first < 2) | (spread <= band)
         done_first.append(first[straight])
         done_last.append(last[straight])
         if straight.all():
             break
-        # Split at the return farthest from the chord (the ends lie on it, so never win).
-        a, b = points[first][owner], points[last][owner]
-        chord = b - a
-        dist = np.abs(chord[:, 0] * (points[idx, 1] - a[:, 1]) - chord[:, 1] * (points[idx, 0] - a[:, 0]))
-        farthest_dist = np.maximum.reduceat(dist, group_start)
-        hits = np.flatnonzero(dist == farthest_dist[owner])
-        hits = hits[np.concatenate([[True], owner[hits[1:]] != owner[hits[:-1]]])]
-        split = ~straight
-        farthest = idx[hits][split]
+        # Split at the return farthest from the chord (the ends lie on it, so never win), the
+        # first such return where several are.
+        ax, ay = chain.x[first], chain.y[first]
+        chord_x, chord_y = (chain.x[last] - ax)[owner], (chain.y[last] - ay)[owner]
+        dist = np.abs(chord_x * (y - ay[owner]) - chord_y * (x - ax[owner]))
+        hits = np.flatnonzero(dist == np.maximum.reduceat(dist, group_start)[owner])
+        split = np.flatnonzero(~straight)
+        farthest = idx[hits[np.searchsorted(owner[hits], split)]]
         first, last = np.concatenate([first[split], farthest]), np.concatenate([farthest, last[split]])
     first = np.concatenate(done_first)
     last = np.concatenate(done_last)
@@ -155,15 +164,15 @@ def _merge(chain: _Chain, first: np.ndarray, last: np.ndarray, band: float):
         if not joined.any():
             break
         candidates = np.flatnonzero(joined)
-        spread = np.full(len(first) - 1, np.inf)
-        spread[candidates] = chain.spread(first[candidates], last[candidates + 1])[0]
+        # The spread of each pair of neighbours, with no pair before the first and after the last.
+        padded = np.full(len(first) + 1, np.inf)
+        padded[candidates + 1] = chain.spread(first[candidates], last[candidates + 1])[0]
+        spread = padded[1:-1]
         ok = spread <= band
         if not ok.any():
             break
         # Take each mergeable pair that fits better than both its neighbouring pairs.
-        left = np.concatenate([[np.inf], spread[:-1]])
-        right = np.concatenate([spread[1:], [np.inf]])
-        take = np.flatnonzero(ok & (spread < left) & (spread <= right))
+        take = np.flatnonzero(ok & (spread < padded[:-2]) & (spread <= padded[2:]))
         last[take] = last[take + 1]
         keep = np.ones(len(first), dtype=bool)
         keep[take + 1] = False

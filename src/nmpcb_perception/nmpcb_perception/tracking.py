@@ -110,6 +110,7 @@ class Tracker:
 
     def __init__(self, params: TrackingParams = TrackingParams()):
         self.params = params
+        self._last_transition = (None, None, None)
         self.reset()
 
     def reset(self) -> None:
@@ -142,9 +143,11 @@ class Tracker:
         zones = self.footprints[self.moving].reshape(-1, 3)
         zones = zones[~np.isnan(zones[:, 2])]
         seen = track[matched]
-        self.footprints[seen] = np.concatenate([np.column_stack([clusters.centroids[matched],
-                                                                 clusters.radii[matched]])[:, None],
-                                                self.footprints[seen, :-1]], axis=1)
+        footprints = self.footprints[seen]
+        footprints[:, 1:] = footprints[:, :-1]
+        footprints[:, 0, :2] = clusters.centroids[matched]
+        footprints[:, 0, 2] = clusters.radii[matched]
+        self.footprints[seen] = footprints
         self.last_seen[seen] = stamp
         fresh = np.flatnonzero(trackable & clusters.whole & ~matched)
         track[fresh] = self._start(clusters.centroids[fresh], noise[fresh], clusters.radii[fresh], stamp)
@@ -160,13 +163,22 @@ class Tracker:
         self.stamp = stamp
         if not len(self) or dt <= 0:
             return
+        f, q = self._transition(dt)
+        self.state = self.state @ f.T
+        self.covariance = f @ self.covariance @ f.T + q
+
+    def _transition(self, dt: float):
+        """Return the transition and process noise of a step of dt."""
+        # Scans mostly come at a steady rate: the last step's matrices are often this one's.
+        if self._last_transition[0] == dt:
+            return self._last_transition[1:]
         f = np.eye(4)
         f[0, 2] = f[1, 3] = dt
         q_axis = self.params.acceleration_noise ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
         q = np.zeros((4, 4))
         q[np.ix_([0, 2], [0, 2])] = q[np.ix_([1, 3], [1, 3])] = q_axis
-        self.state = self.state @ f.T
-        self.covariance = f @ self.covariance @ f.T + q
+        self._last_transition = (dt, f, q)
+        return f, q
 
     def _associate(self, centroids: np.ndarray) -> np.ndarray:
         """Each cluster's track (-1: none): the nearest pairs within the gate first, one to one."""
@@ -202,6 +214,8 @@ class Tracker:
 
     def _judge(self, rows: np.ndarray) -> None:
         """Judge the tracks just measured moving or static, with hysteresis."""
+        if not len(rows):
+            return
         p = self.params
         v = self.state[rows, 2:]
         speed = np.hypot(*v.T)
@@ -216,6 +230,8 @@ class Tracker:
         p = self.params
         n = len(centroids)
         first = len(self)
+        if not n:
+            return np.zeros(0, dtype=int)
         cov = np.zeros((n, 4, 4))
         cov[:, :2, :2] = noise
         cov[:, 2, 2] = cov[:, 3, 3] = p.initial_speed_noise ** 2

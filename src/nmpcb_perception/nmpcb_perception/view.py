@@ -50,17 +50,15 @@ class ScanView:
         """Return the beams whose bearings lie within [lo, hi] (hi - lo < 2 pi), as (owner, beam) pairs."""
         rel_lo = np.mod(lo - self.angle_min, 2 * math.pi)
         rel_hi = rel_lo + (hi - lo)
-        owners, beams = [], []
-        for shift in (0.0, -2 * math.pi):
-            j0 = np.maximum(np.ceil((rel_lo + shift) / self.angle_increment), 0).astype(int)
-            j1 = np.minimum(np.floor((rel_hi + shift) / self.angle_increment), self.beams - 1).astype(int)
-            count = np.maximum(j1 - j0 + 1, 0)
-            owner = np.repeat(np.arange(len(lo)), count)
-            offsets = np.cumsum(count) - count
-            owners.append(owner)
-            beams.append(j0[owner] + np.arange(count.sum()) - offsets[owner])
-        owner = np.concatenate(owners)
-        beam = np.concatenate(beams)
+        # Each window as it lies, then one turn back (a window may run past the last beam), at once.
+        j0 = np.ceil(np.concatenate([rel_lo, rel_lo - 2 * math.pi]) / self.angle_increment)
+        j1 = np.floor(np.concatenate([rel_hi, rel_hi - 2 * math.pi]) / self.angle_increment)
+        j0 = np.maximum(j0, 0).astype(int)
+        j1 = np.minimum(j1, self.beams - 1).astype(int)
+        count = np.maximum(j1 - j0 + 1, 0)
+        ends = count.cumsum()
+        owner = (np.arange(2 * len(lo)) % len(lo)).repeat(count)
+        beam = np.arange(int(ends[-1]) if len(ends) else 0) + (j0 - ends + count).repeat(count)
         if self.full_circle:
             # Both windows can name the same beam when the scan closes on itself.
             key = np.unique(owner * self.beams + beam)
