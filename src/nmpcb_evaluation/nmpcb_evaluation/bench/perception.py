@@ -1,8 +1,9 @@
 """How long perception takes per scan, on real recordings and on simulated scans.
 
 `run_bench(quick)` returns one row per (source, beams):
-{'bench': 'perception', 'source', 'beams', 'median_ms', 'p95_ms', 'max_ms', 'polygons_mean', 'runs'}.
-Times are wall-clock per `ScanToPolygons.process` call (odometry buffering excluded), one core.
+{'bench': 'perception', 'source', 'beams', 'median_ms', 'p95_ms', 'max_ms', 'cpu_median_ms', 'cpu_p95_ms',
+'polygons_mean', 'runs'}. Times are per `ScanToPolygons.process` call (odometry buffering excluded):
+wall-clock, and the CPU time of the calling thread (what another process on the core does not inflate).
 
 Sources: `fr079_sick` (SICK LMS, 360 beams, the recording's odometry), `ccny_hokuyo` (Hokuyo
 URG, 681 beams, the real ~720-beam case; no odometry, so a fixed sensor without memory), each
@@ -81,18 +82,21 @@ def run_bench(quick: bool = False) -> List[dict]:
 
 def _timed_feed(core: ScanToPolygons, feed) -> dict:
     """Feed (odometry, None) and (None, scan) items in order; time each scan."""
-    times, polygons = [], []
+    times, cpu_times, polygons = [], [], []
     for odom, scan in feed:
         if scan is None:
             core.add_odometry(*odom)
             continue
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         result = core.process(scan)
+        cpu_times.append(time.thread_time() - cpu_start)
         times.append(time.perf_counter() - start)
         polygons.append(len(result.obstacles))
-    ms = np.array(times) * 1e3
+    ms, cpu_ms = np.array(times) * 1e3, np.array(cpu_times) * 1e3
     return {'median_ms': float(np.median(ms)), 'p95_ms': float(np.percentile(ms, 95)),
-            'max_ms': float(ms.max()), 'polygons_mean': float(np.mean(polygons)), 'runs': len(ms)}
+            'max_ms': float(ms.max()), 'cpu_median_ms': float(np.median(cpu_ms)),
+            'cpu_p95_ms': float(np.percentile(cpu_ms, 95)), 'polygons_mean': float(np.mean(polygons)),
+            'runs': len(ms)}
 
 
 if __name__ == '__main__':
