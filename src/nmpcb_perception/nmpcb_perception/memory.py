@@ -29,7 +29,7 @@ import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon, wrap_angle
 from nmpcb_perception.polygons import HALFPLANES, Polygons, Ragged, band_polygons, ray_entry
-from nmpcb_perception.segmentation import expand_ranges, line_fit
+from nmpcb_perception.segmentation import expand_ranges, line_fit, unique_sorted
 from nmpcb_perception.view import ScanView
 
 # A beam that reaches a polygon within this of its return does not cross it.
@@ -207,9 +207,7 @@ def crosses_free_space(h: np.ndarray, vertices: Polygons, view: ScanView) -> np.
     which, beam = view.beam_windows(lo, hi)
     known = ~np.isnan(view.beam_free[beam])
     which, beam = which[known], beam[known]
-    bearing = view.beam_bearing[beam]
-    d = np.column_stack([np.cos(bearing), np.sin(bearing)])
-    hit = ray_entry(h[which], d, _FREE_SPACE_SLACK) < view.beam_free[beam]
+    hit = ray_entry(h[which], view.beam_direction[beam], _FREE_SPACE_SLACK) < view.beam_free[beam]
     inside[which[hit]] = True
     crossed[real] = inside
     return crossed
@@ -325,7 +323,8 @@ class ObstacleMemory:
         removed = ~alive | (status != KEEP)
         seen = status == SEEN
         width = max(count, 1)
-        pair, votes = np.unique(tracks.owner[seen] * width + seen_by[seen], return_counts=True)
+        pair, first_vote = unique_sorted(tracks.owner[seen] * width + seen_by[seen])
+        votes = np.diff(first_vote, append=int(seen.sum()))
         vote_track, vote_piece = pair // width, pair % width
         piece_id = self._inherited_ids(tracks.ids, vote_track, vote_piece, votes, count)
 
@@ -476,10 +475,12 @@ class ObstacleMemory:
         piece = vote_piece[by_track[which]]
         if not len(run):
             return none, none
-        ends_p = (points[p_start[piece]], points[p_start[piece] + p_size[piece] - 1])
-        ends_r = (run_points[r_start[run]], run_points[r_start[run] + r_size[run] - 1])
-        gap = np.min([np.hypot(*(a - b).T) for a in ends_p for b in ends_r], axis=0)
-        near = np.minimum(np.hypot(*ends_p[0].T), np.hypot(*ends_p[1].T))
+        # (first or last, pair, x or y), and each end of the piece against each end of the run.
+        ends_p = points[np.array([p_start[piece], p_start[piece] + p_size[piece] - 1])]
+        ends_r = run_points[np.array([r_start[run], r_start[run] + r_size[run] - 1])]
+        apart = ends_p[:, None] - ends_r[None]
+        gap = np.hypot(apart[..., 0], apart[..., 1]).reshape(4, -1).min(axis=0)
+        near = np.hypot(ends_p[..., 0], ends_p[..., 1]).min(axis=0)
         close = np.flatnonzero(gap <= view.neighbour_gap(near))
         close = close[np.argsort(gap[close], kind='stable')]
         return run[close], piece[close]

@@ -91,12 +91,10 @@ class ScanToPolygons:
 
         beams = classify_beams(scan)
         ranges = beams.ranges
-        bearings, cos_b, sin_b = self._beam_directions(scan)
+        bearings, directions = self._beam_directions(scan)
         valid = beams.valid.nonzero()[0]
         r, phi = ranges[valid], bearings[valid]
-        points = np.empty((len(valid), 2))
-        points[:, 0] = r * cos_b[valid]
-        points[:, 1] = r * sin_b[valid]
+        points = r[:, None] * directions[valid]
         no_return_before = beams.no_return.cumsum()[valid]
         apart = (no_return_before[1:] - no_return_before[:-1] > 0) | \
             (valid[1:] - valid[:-1] > p.breakpoint_max_skipped_beams + 1)
@@ -104,7 +102,7 @@ class ScanToPolygons:
         first, last = split_and_merge(points, starts, p.range_noise)
         idx, owner = expand_ranges(first, last)
 
-        view = self._view(scan, beams, bearings, valid, points, starts, first)
+        view = self._view(scan, beams, directions, valid, points, starts, first)
         update = None
         if self.tracker is not None:
             ends = np.empty_like(starts)
@@ -140,14 +138,16 @@ class ScanToPolygons:
                               covariances=t.covariance[row, 2:, 2:], moving=t.moving[row])
 
     def _beam_directions(self, scan: LaserScanData):
-        """Return the bearing of each beam, its cosine and its sine (the same for every scan of a sensor)."""
+        """Return the bearing of each beam and its unit direction (the same for every scan of a sensor)."""
         key = (scan.angle_min, scan.angle_increment, len(scan.ranges))
         if key != self._directions_key:
             bearings = scan.bearings
-            self._directions_key, self._directions = key, (bearings, np.cos(bearings), np.sin(bearings))
+            directions = np.empty((len(bearings), 2))
+            directions[:, 0], directions[:, 1] = np.cos(bearings), np.sin(bearings)
+            self._directions_key, self._directions = key, (bearings, directions)
         return self._directions
 
-    def _view(self, scan, beams, bearings, valid, points, starts, first) -> ScanView:
+    def _view(self, scan, beams, directions, valid, points, starts, first) -> ScanView:
         b = len(beams.ranges)
         beam_range = np.where(beams.valid, beams.ranges, np.nan)
         beam_point = np.full((b, 2), np.nan)
@@ -166,7 +166,7 @@ class ScanToPolygons:
                         full_circle=scan.full_circle, range_min=scan.range_min,
                         range_max=scan.range_max, beam_range=beam_range,
                         beam_free=np.where(beams.no_return, scan.range_max, beam_range),
-                        beam_bearing=bearings, beam_point=beam_point, beam_cluster=cluster,
+                        beam_direction=directions, beam_point=beam_point, beam_cluster=cluster,
                         beam_piece=piece, floor=self.params.breakpoint_distance,
                         min_incidence=self.params.breakpoint_min_incidence)
 

@@ -23,6 +23,7 @@ from typing import Tuple
 import numpy as np
 
 HALFPLANES = 6
+_TURN_CLOCKWISE = np.array([1.0, -1.0])   # (x, y) reversed and times this: turned by -90 degrees
 _NO_CONSTRAINT = np.array([0.0, 0.0, 1.0])
 _DUPLICATE = 1e-7   # m; vertices closer than this are one
 # Two clips of a rectangle, each doubling the slots: room for every vertex a clip can make.
@@ -98,7 +99,7 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
     end_margin); cone_lo, cone_hi: the bearings it may not leave. A piece whose cone would
     leave nothing of the band (a degenerate fit) keeps the bare band.
     """
-    along = np.column_stack([normal[:, 1], -normal[:, 0]])
+    along = normal[:, ::-1] * _TURN_CLOCKWISE
     n_c = (normal * mean).sum(axis=1)
     u_c = (along * mean).sum(axis=1)
     h = np.empty((len(mean), HALFPLANES, 3))
@@ -112,10 +113,12 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
     # A cone as wide as pi is no cone (a surface passing round the sensor): the ends bound it.
     h[cone_hi - cone_lo >= np.pi - 1e-6, 4:] = _NO_CONSTRAINT
 
-    u = np.column_stack([u_lo - end_margin, u_hi + end_margin, u_hi + end_margin, u_lo - end_margin])
-    s = np.column_stack([face, face, face + thickness, face + thickness])
-    # (along, normal) is right-handed, so this order is counter-clockwise.
-    rectangle = mean[:, None, :] + u[..., None] * along[:, None, :] + s[..., None] * normal[:, None, :]
+    u_start, u_end, s_back = u_lo - end_margin, u_hi + end_margin, face + thickness
+    u = np.array([u_start, u_end, u_end, u_start]).T
+    s = np.array([face, face, s_back, s_back]).T
+    # (along, normal) is right-handed, so this order is counter-clockwise. The clipping works on
+    # vertices as (x or y, polygon, slot): numpy is slow over a trailing axis of 2.
+    rectangle = mean.T[..., None] + u * along.T[..., None] + s * normal.T[..., None]
     poly, left = _clip(rectangle, h[:, 4])
     poly, still_left = _clip(poly, h[:, 5])
     keep = _distinct(poly, left & still_left)
@@ -123,43 +126,47 @@ def band_polygons(mean: np.ndarray, normal: np.ndarray, face: np.ndarray, u_lo: 
     empty = size < 3
     if empty.any():
         h[empty, 4:] = _NO_CONSTRAINT
-        poly[empty] = np.repeat(rectangle[empty], SLOTS // 4, axis=1)
-        keep = _distinct(poly, np.ones(len(poly), dtype=bool))
+        poly[:, empty] = np.repeat(rectangle[:, empty], SLOTS // 4, axis=2)
+        keep = _distinct(poly, np.ones(len(keep), dtype=bool))
         size = keep.sum(axis=1)
     # The kept slots first, in order, then the last of them repeated.
-    rows = np.arange(len(poly))[:, None]
-    order = np.argsort(~keep, axis=1, kind='stable')
-    last_kept = np.minimum(_SLOT_INDEX, size[:, None] - 1)
-    return h, Polygons(poly[rows, order[rows, last_kept]], size)
+    offsets = _row_offsets(len(keep), SLOTS)
+    order = np.argsort(~keep, axis=1, kind='stable').reshape(-1)
+    slot = order[np.minimum(_SLOT_INDEX, size[:, None] - 1) + offsets] + offsets
+    return h, Polygons(poly.reshape(2, -1)[:, slot].transpose(1, 2, 0).copy(), size)
+
+
+def _row_offsets(rows: int, width: int) -> np.ndarray:
+    """Index of each row's first element in a flattened (rows, width) array, as a column."""
+    return (np.arange(rows) * width)[:, None]
 
 
 def _clip(poly: np.ndarray, halfplane: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Sutherland-Hodgman: clip convex polygons (K, N, 2), padded by repeating vertices, to a . y <= b.
+    """Sutherland-Hodgman: clip convex polygons (2, K, N: x or y, polygon, slot), padded by repeating vertices.
 
-    Returns the clipped polygons (K, 2N, 2), padded the same way, and whether any part of each
-    was left.
+    The halfplanes (K, 3) are a . y <= b. Returns the clipped polygons (2, K, 2N), padded the
+    same way, and whether any part of each was left.
     """
-    k, n = poly.shape[:2]
-    side = poly[..., 0] * halfplane[:, None, 0] + poly[..., 1] * halfplane[:, None, 1] - halfplane[:, None, 2]
+    _, k, n = poly.shape
+    side = poly[0] * halfplane[:, 0, None] + poly[1] * halfplane[:, 1, None] - halfplane[:, 2, None]
     inside = side <= 0
     nxt = _NEXT[n]
-    nxt_side = side[:, nxt]
     crossing = inside != inside[:, nxt]
     with np.errstate(divide='ignore', invalid='ignore'):
-        t = np.where(crossing, side / (side - nxt_side), 0.0)
+        t = np.where(crossing, side / (side - side[:, nxt]), 0.0)
     # Each edge gives its start (if inside), then its crossing (if any).
-    out = np.empty((k, n, 2, 2))
-    out[:, :, 0] = poly
-    out[:, :, 1] = poly + t[..., None] * (poly[:, nxt] - poly)
+    out = np.empty((2, k, n, 2))
+    out[..., 0] = poly
+    out[..., 1] = poly + t * (poly[..., nxt] - poly)
     kept = np.empty((k, n, 2), dtype=bool)
-    kept[:, :, 0] = inside
-    kept[:, :, 1] = crossing
+    kept[..., 0] = inside
+    kept[..., 1] = crossing
     kept = kept.reshape(k, 2 * n)
     # Fill each dropped slot with the last kept vertex before it, cyclically, keeping the order.
     source = np.maximum.accumulate(np.where(kept, _SLOT_INDEX[:2 * n], -1), axis=1)
     final_kept = 2 * n - 1 - np.argmax(kept[:, ::-1], axis=1)
-    source = np.where(source < 0, final_kept[:, None], source)
-    return out.reshape(k, 2 * n, 2)[np.arange(k)[:, None], source], kept.any(axis=1)
+    source = np.where(source < 0, final_kept[:, None], source) + _row_offsets(k, 2 * n)
+    return out.reshape(2, -1)[:, source], kept.any(axis=1)
 
 
 # Index of the vertex after each vertex of an n-gon (np.roll is slower for these small arrays).
@@ -167,9 +174,9 @@ _NEXT = {n: (np.arange(n) + 1) % n for n in (4, 8, 16)}
 
 
 def _distinct(poly: np.ndarray, alive: np.ndarray) -> np.ndarray:
-    """Which slots of padded polygons hold distinct vertices (none for polygons not alive)."""
-    step = poly - poly[:, _PREVIOUS]
-    return (np.hypot(step[..., 0], step[..., 1]) > _DUPLICATE) & alive[:, None]
+    """Which slots of padded polygons (2, K, N) hold distinct vertices (none for polygons not alive)."""
+    step = poly - poly[..., _PREVIOUS]
+    return (np.hypot(step[0], step[1]) > _DUPLICATE) & alive[:, None]
 
 
 _PREVIOUS = (np.arange(SLOTS) - 1) % SLOTS

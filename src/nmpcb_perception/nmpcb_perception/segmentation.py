@@ -53,6 +53,18 @@ def expand_ranges(first: np.ndarray, last: np.ndarray) -> Tuple[np.ndarray, np.n
     return np.arange(total) + (first - ends + counts).repeat(counts), np.arange(len(first)).repeat(counts)
 
 
+def unique_sorted(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Return the distinct values, ascending, and where each first occurs in the sorted values.
+
+    np.unique does the same several times slower on arrays this small.
+    """
+    ordered = np.sort(values)
+    new = np.empty(len(ordered), dtype=bool)
+    new[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=new[1:])
+    return ordered[new], new.nonzero()[0]
+
+
 class LineFit(NamedTuple):
     mean: np.ndarray        # (K, 2)
     normal: np.ndarray      # (K, 2) unit, pointing away from the origin (the sensor)
@@ -76,7 +88,9 @@ def line_fit(points: np.ndarray, owner: np.ndarray, starts: np.ndarray, sizes: n
     syy = np.add.reduceat(d[:, 1] ** 2, starts)
     sxy = np.add.reduceat(d[:, 0] * d[:, 1], starts)
     angle = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    normal = np.column_stack([-np.sin(angle), np.cos(angle)])
+    normal = np.empty((len(angle), 2))
+    normal[:, 0] = -np.sin(angle)
+    normal[:, 1] = np.cos(angle)
     lone = sxx + syy <= 1e-18
     radial = mean / np.maximum(np.hypot(*mean.T), 1e-12)[:, None]
     normal[lone] = radial[lone]
@@ -133,14 +147,17 @@ def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tupl
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     chain = _Chain(points)
     first = np.asarray(starts, dtype=int)
-    last = np.append(first[1:] - 1, n - 1)
+    last = np.empty_like(first)
+    last[:-1] = first[1:] - 1
+    last[-1:] = n - 1
     done_first, done_last = [], []
     while len(first):
         spread, idx, owner, group_start, x, y = chain.spread(first, last)
         straight = (last - first < 2) | (spread <= band)
         done_first.append(first[straight])
         done_last.append(last[straight])
-        if straight.all():
+        split = (~straight).nonzero()[0]
+        if not len(split):
             break
         # Split at the return farthest from the chord (the ends lie on it, so never win), the
         # first such return where several are.
@@ -148,7 +165,6 @@ def split_and_merge(points: np.ndarray, starts: np.ndarray, band: float) -> Tupl
         chord_x, chord_y = (chain.x[last] - ax)[owner], (chain.y[last] - ay)[owner]
         dist = np.abs(chord_x * (y - ay[owner]) - chord_y * (x - ax[owner]))
         hits = np.flatnonzero(dist == np.maximum.reduceat(dist, group_start)[owner])
-        split = np.flatnonzero(~straight)
         farthest = idx[hits[np.searchsorted(owner[hits], split)]]
         first, last = np.concatenate([first[split], farthest]), np.concatenate([farthest, last[split]])
     first = np.concatenate(done_first)

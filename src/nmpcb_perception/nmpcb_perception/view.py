@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmpcb_perception.segmentation import breakpoint_threshold
+from nmpcb_perception.segmentation import breakpoint_threshold, unique_sorted
 
 
 @dataclass
@@ -21,7 +21,7 @@ class ScanView:
     range_max: float
     beam_range: np.ndarray     # (B,) the return's range; NaN where the beam has no valid return
     beam_free: np.ndarray      # (B,) range the beam saw free: its return, range_max on +Inf, else NaN
-    beam_bearing: np.ndarray   # (B,)
+    beam_direction: np.ndarray  # (B, 2) cosine and sine of each beam's bearing
     beam_point: np.ndarray     # (B, 2) the return; NaN where none
     beam_cluster: np.ndarray   # (B,) object of the return, -1 where none
     beam_piece: np.ndarray     # (B,) a straight piece holding the return, -1 where none
@@ -61,6 +61,6 @@ class ScanView:
         beam = np.arange(int(ends[-1]) if len(ends) else 0) + (j0 - ends + count).repeat(count)
         if self.full_circle:
             # Both windows can name the same beam when the scan closes on itself.
-            key = np.unique(owner * self.beams + beam)
+            key = unique_sorted(owner * self.beams + beam)[0]
             owner, beam = key // self.beams, key % self.beams
         return owner, beam
