@@ -264,6 +264,7 @@ mpc_controller:
     deadline: 0.05                      # wall-time budget of one solve [s]; a later result is not used
     fallback_steps: 5                   # steps the previous plan may stand in for a failed solve before the car brakes (as much as checks clear)
     stop_margin: 0.1                    # clearance of the true footprint that the braking part of a certified stop keeps [m]
+    stop_headway: 0.15                  # s; a stop also keeps the distance covered in this time at its starting speed (the driver's latency and speed lag, which the braking model leaves out; never more than the gap the car has)
     stop_check_spacing: 0.1             # travel between checked poses of a stop [m]
     driver_timeout: 0.2                 # the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last (the car holds it this long, then brakes); 0 = trust the next command to come
     predict_obstacles: true             # moving obstacles (a velocity from obstacles/tracks) are predicted along the horizon and the stop checks, their margin growing with the velocity's uncertainty; false = every obstacle stays where it was seen

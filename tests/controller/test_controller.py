@@ -278,6 +278,24 @@ def test_every_used_solve_leaves_a_certified_stop_clear_of_the_obstacles():
         state = out.horizon[1]
 
 
+def test_a_stop_keeps_a_headway_that_grows_with_its_speed_up_to_the_ocp_margin_and_the_gap_it_has():
+    """A driver slower than the braking model runs each stop on by a distance that grows with the speed.
+
+    The stops keep stop_margin at standstill, stop_headway of travel more at speed, no more
+    than the OCP's clearance_margin (its plans keep that while driving), and never more than
+    the gap the car has (else a car that has less could never be certified to move).
+    """
+    params = MpcParams(stop_margin=0.1, stop_headway=0.15, clearance_margin=0.3)
+    controller = MpcController(params, VEHICLE)
+    wall = ConvexPolygon.rectangle(12.0, 0.0, 1.0, 30.0)
+    for gap, speed, keeps in [(5.0, 0.0, 0.1), (5.0, 1.0, 0.25), (5.0, -1.0, 0.25), (5.0, 3.0, 0.3),
+                              (0.2, 3.0, 0.2 - 1e-3), (0.05, 0.0, 0.05 - 1e-3)]:
+        front = 11.5 - gap - (VEHICLE.length - VEHICLE.rear_overhang)
+        controller._packed = PackedPolygons([wall])
+        controller._hold_margin(np.array([front, 0.0, speed, 0.0]), np.array([0]))
+        assert controller._stop_margin(speed) == pytest.approx(keeps, abs=1e-6), (gap, speed)
+
+
 @pytest.mark.parametrize('steer', [0.0, 0.4, -0.6])
 def test_stopping_arc_is_the_bicycle_braking_with_the_steering_held(steer):
     state = np.array([1.0, -2.0, 3.5, 0.8])

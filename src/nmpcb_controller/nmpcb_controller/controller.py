@@ -277,7 +277,7 @@ class MpcController:
         self._slot_facets: List[np.ndarray] = []
         self._previous_input = np.zeros(2)
         self._stop: Optional[CertifiedStop] = None
-        self._stop_margin = self.params.stop_margin
+        self._gap_held = math.inf
         # (time it takes effect, speed, steer) of the latest commands, for the state prediction.
         self._commands: deque = deque(maxlen=4)
 
@@ -396,17 +396,28 @@ class MpcController:
         return np.sort(np.argsort(-score)[:S])
 
     def _hold_margin(self, state: np.ndarray, checked: np.ndarray) -> None:
-        """Set the margin the stops keep this step: stop_margin, or less where the car has less now.
+        """Set the most the stops keep this step: the gap the car has now.
 
-        A car inside stop_margin (an obstacle seen nearer than before, a stop that ran long)
+        A car inside a stop's margin (an obstacle seen nearer than before, a stop that ran long)
         has no stop that keeps it, and braking alone would hold it there for good; its stops
         keep the gap it has instead, so it never comes nearer while the OCP takes it out.
         """
-        margin = self.params.stop_margin
+        gap = math.inf
         if len(checked):
             gap = self._packed.gaps(footprint_corners(self.vehicle, state[None]), checked).min()
-            margin = min(margin, max(float(gap) - PLAN_CHECK_SLACK, 0.0))
-        self._stop_margin = margin
+        self._gap_held = max(float(gap) - PLAN_CHECK_SLACK, 0.0)
+
+    def _stop_margin(self, speed: float) -> float:
+        """Return the clearance a stop that starts at `speed` keeps: stop_margin and stop_headway of travel.
+
+        The model brakes at once and at the limit; a real driver's latency and its speed loop's
+        lag make a stop run on by a distance that grows with the speed (docs/controller.md). A
+        stop keeps no more than the OCP's own margin, which its plans keep while driving, nor
+        more than the gap the car has.
+        """
+        p = self.params
+        grown = min(p.stop_margin + p.stop_headway * abs(speed), max(p.stop_margin, p.clearance_margin))
+        return min(grown, self._gap_held)
 
     def _slot_sets(self, state: np.ndarray, A: np.ndarray, b: np.ndarray,
                    polygons: Sequence[ConvexPolygon]) -> List[ConvexPolygon]:
@@ -569,7 +580,8 @@ class MpcController:
         last, last_time = self._last_command_stop(state, sol.inputs[0])
         plan = sol.states[1:]
         margins = np.concatenate([np.full(len(plan), PLAN_CHECK_SLACK),
-                                  np.full(len(arc) + len(last), self._stop_margin)])
+                                  np.full(len(arc), self._stop_margin(sol.states[longest, 2])),
+                                  np.full(len(last), self._stop_margin(np.abs(last[:, 2]).max()))])
         if self._clear(np.vstack([plan, arc, last]), np.concatenate([self._plan_times, arc_time, last_time]),
                        checked, margins):
             return '', CertifiedStop(now, sol.inputs[:longest].copy(), steer)
@@ -604,7 +616,8 @@ class MpcController:
         a walker's way is struck there.
         """
         arc = stopping_arc(self.vehicle, state, float(self._previous_input[1]), self.params.stop_check_spacing)
-        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self._stop_margin, stand=True)
+        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self._stop_margin(state[2]),
+                           stand=True)
 
     def _certify(self, sol: Solution, checked: np.ndarray, now: float, moving: bool = True) -> Optional[CertifiedStop]:
         """Return the longest certified stop the plan leaves; None when it leaves no way to stop.
@@ -617,7 +630,7 @@ class MpcController:
             steer = float(sol.inputs[j - 1, 1])
             arc = stopping_arc(self.vehicle, sol.states[j], steer, p.stop_check_spacing)
             if self._clear(arc, self._plan_times[j - 1] + arc_times(self.vehicle, sol.states[j, 2], arc), checked,
-                           self._stop_margin, moving):
+                           self._stop_margin(sol.states[j, 2]), moving):
                 return CertifiedStop(now, sol.inputs[:j].copy(), steer)
         return None
 
@@ -629,7 +642,8 @@ class MpcController:
 
     def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray, moving: bool = True) -> bool:
         """Whether the command of input u leaves a clear stop even if no command follows it."""
-        return self._clear(*self._last_command_stop(state, u), checked, self._stop_margin, moving)
+        last, times = self._last_command_stop(state, u)
+        return self._clear(last, times, checked, self._stop_margin(np.abs(last[:, 2]).max()), moving)
 
     def _clear(self, states: np.ndarray, times: np.ndarray, checked: np.ndarray, margin=PLAN_CHECK_SLACK,
                moving_too: bool = True, stand: bool = False) -> bool:
@@ -693,7 +707,7 @@ class MpcController:
                 tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing)
                 tail_time = self._plan_times[len(rest) - 1] + arc_times(veh, horizon[len(rest), 2], tail)
                 if (self._clear(horizon[1:len(rest) + 1], self._plan_times[:len(rest)], checked)
-                        and self._clear(tail, tail_time, checked, self._stop_margin)
+                        and self._clear(tail, tail_time, checked, self._stop_margin(horizon[len(rest), 2]))
                         and self._survives_as_last(state, rest[0], checked)):
                     return self._command(rest[0], state, horizon, status or reason, solve_time,
                                          iterations, reason, obstacles, now)
@@ -706,7 +720,7 @@ class MpcController:
         # the car keeps the steering it has, so its stop is checked with that one.
         steer = float(self._previous_input[1])
         arc = stopping_arc(veh, state, steer, p.stop_check_spacing)
-        if not self._clear(arc, arc_times(veh, state[2], arc), checked, self._stop_margin):
+        if not self._clear(arc, arc_times(veh, state[2], arc), checked, self._stop_margin(state[2])):
             self.fallbacks['no_clear_stop'] += 1
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)

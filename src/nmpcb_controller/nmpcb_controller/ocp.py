@@ -93,6 +93,10 @@ class MpcParams:
                                 'much as checks clear)')
     stop_margin: float = param(0.1, 'm',
                                'clearance of the true footprint that the braking part of a certified stop keeps')
+    stop_headway: float = param(0.15, 's',
+                                "a stop also keeps the distance the car covers in this time at the stop's starting "
+                                "speed: the share of the driver's latency and its speed loop's lag, which the "
+                                'braking model leaves out (never more than the gap the car has)')
     stop_check_spacing: float = param(0.1, 'm', 'travel between checked poses of a stop')
     predict_obstacles: bool = param(True, '',
                                     'moving obstacles (a velocity from obstacles/tracks) are predicted along the '
@@ -126,11 +130,11 @@ class MpcParams:
                      'tolerance', 'acceptable_tolerance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive')
-        if min(self.clearance_margin, self.cover_tolerance, self.inclusion_radius, self.stop_margin,
+        if min(self.clearance_margin, self.cover_tolerance, self.inclusion_radius, self.stop_margin, self.stop_headway,
                self.feasible_tolerance, self.driver_timeout, self.prediction_margin_gain,
                self.prediction_margin_cap, self.prediction_stand_time) < 0:
-            raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, feasible_tolerance, '
-                             'driver_timeout and the prediction_* parameters must not be negative')
+            raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, stop_headway, '
+                             'feasible_tolerance, driver_timeout and the prediction_* parameters must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
