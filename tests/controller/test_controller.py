@@ -292,7 +292,7 @@ def test_a_stop_keeps_a_headway_that_grows_with_its_speed_up_to_the_ocp_margin_a
                               (0.2, 3.0, 0.2 - 1e-3), (0.05, 0.0, 0.05 - 1e-3)]:
         front = 11.5 - gap - (VEHICLE.length - VEHICLE.rear_overhang)
         controller._packed = PackedPolygons([wall])
-        controller._hold_margin(np.array([front, 0.0, speed, 0.0]), np.array([0]))
+        controller._hold_gap(np.array([front, 0.0, speed, 0.0]), np.array([0]))
         assert controller._stop_margin(speed) == pytest.approx(keeps, abs=1e-6), (gap, speed)
 
 

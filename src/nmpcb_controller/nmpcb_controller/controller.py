@@ -395,7 +395,7 @@ class MpcController:
         score = (points @ poly.A.T - poly.b).max(axis=0)
         return np.sort(np.argsort(-score)[:S])
 
-    def _hold_margin(self, state: np.ndarray, checked: np.ndarray) -> None:
+    def _hold_gap(self, state: np.ndarray, checked: np.ndarray) -> None:
         """Set the most the stops keep this step: the gap the car has now.
 
         A car inside a stop's margin (an obstacle seen nearer than before, a stop that ran long)
@@ -450,7 +450,7 @@ class MpcController:
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(reference)) and math.isfinite(now)):
             packed, ids = self._pack(obstacles, ids, motion, now if math.isfinite(now) else 0.0)
             checked = self._in_range(self.cover.centres(np.nan_to_num(state)), packed, ids)[1]
-            self._hold_margin(np.nan_to_num(state), checked)
+            self._hold_gap(np.nan_to_num(state), checked)
             return self._fallback(np.nan_to_num(state), now, 'nan_input', checked, allow_plan=False)
         if state_time is not None and state_time < now:
             state = predict_state(veh, state, state_time, now, self._commands)
@@ -462,7 +462,7 @@ class MpcController:
         ahead = self.cover.centres(guess)                               # (N+1, D, 2)
         packed, ids = self._pack(obstacles, ids, motion, now)
         nearby, checked = self._in_range(self.cover.centres(state), packed, ids, ahead=ahead)
-        self._hold_margin(state, checked)
+        self._hold_gap(state, checked)
         in_range = nearby[:p.max_obstacles]
         problem = self.problems[len(in_range)]
         # Slots keep the obstacles they held, so that the warm start follows each obstacle.
