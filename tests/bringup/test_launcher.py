@@ -8,7 +8,13 @@ import textwrap
 import time
 from pathlib import Path
 
+import pytest
+
 from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, crashed, ros_environment
+from nmpcb_common.node import PARENT_DEATH_SIGNAL
+from nmpcb_evaluation.bench.stops import read_bag
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
 def test_environment_keeps_ros_on_loopback_and_off_the_default_domain(monkeypatch):
@@ -53,20 +59,21 @@ def test_a_dying_child_ends_the_wait():
         assert crashed(group.stop()) != {}
 
 
-def test_a_killed_launcher_leaves_no_orphans(tmp_path):
-    pidfile = tmp_path / 'child.pid'
+def test_a_killed_launcher_leaves_no_orphans_and_its_recorder_closes_the_bag(tmp_path):
+    pidfile, bag = tmp_path / 'child.pid', tmp_path / 'bag'
     script = textwrap.dedent(f'''
         import io, time
         from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, ros_environment
         group = ProcessGroup(ros_environment(domain_id=6), output=io.StringIO())
-        proc = group.start(NodeSpec('ackermann_sim', 'nmpcb_sim.sim_node'))
+        proc = group.start(NodeSpec('mcap_recorder', 'nmpcb_bag.recorder_node', parameters={{'output': {str(bag)!r}}}))
         open({str(pidfile)!r}, 'w').write(str(proc.pid))
         time.sleep(60)
     ''')
     parent = subprocess.Popen([sys.executable, '-c', script])
     deadline = time.monotonic() + 30
-    while not pidfile.exists() and time.monotonic() < deadline:
+    while not (pidfile.exists() and any(bag.glob('*.mcap'))) and time.monotonic() < deadline:
         time.sleep(0.1)
+    time.sleep(1.0)     # a flush or two, and the recorder spinning
     child = int(pidfile.read_text())
     parent.send_signal(signal.SIGKILL)
     parent.wait()
@@ -80,3 +87,21 @@ def test_a_killed_launcher_leaves_no_orphans(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         raise AssertionError('the child outlived its killed launcher')
+    assert read_bag(bag).startswith('ok'), read_bag(bag)
+    assert next(bag.glob('*.mcap')).read_bytes().endswith(MCAP_MAGIC)
+
+
+def test_the_parent_death_signal_again_and_again_still_lets_the_recorder_close_its_bag(tmp_path):
+    # The kernel sends it again each time the orphan passes to another of the dying launcher's
+    # threads; as SIGTERM, the second one exited at once and left the bag without its footer.
+    bag = tmp_path / 'bag'
+    with ProcessGroup(ros_environment(domain_id=6), output=io.StringIO()) as group:
+        recorder = group.start(NodeSpec('mcap_recorder', 'nmpcb_bag.recorder_node', parameters={'output': str(bag)}))
+        assert group.wait(lambda: any(bag.glob('*.mcap')), timeout=30) or pytest.fail('no bag')
+        time.sleep(1.0)
+        for _ in range(3):      # spaced so that they land during the stop, not merged into one
+            os.kill(recorder.pid, PARENT_DEATH_SIGNAL)
+            time.sleep(0.05)
+        recorder.wait(10)
+    assert next(bag.glob('*.mcap')).read_bytes().endswith(MCAP_MAGIC)
+    assert read_bag(bag).startswith('ok'), read_bag(bag)

@@ -21,6 +21,8 @@ from typing import Callable, Dict, List, Optional, TextIO, Tuple
 
 import yaml
 
+from nmpcb_common.node import PARENT_DEATH_SIGNAL
+
 DEFAULT_DOMAIN_ID = '42'
 # What stops a graph: Ctrl-C, a supervisor's stop, a closed terminal.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -107,7 +109,7 @@ class NodeSpec:
 def _child_setup(spec: 'NodeSpec') -> Callable[[], None]:
     def setup() -> None:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)   # die with the launcher
+        libc.prctl(_PR_SET_PDEATHSIG, PARENT_DEATH_SIGNAL)   # stop with the launcher
         if spec.niceness:
             os.nice(spec.niceness)
         if spec.cpus:

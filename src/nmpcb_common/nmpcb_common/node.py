@@ -45,6 +45,11 @@ TEARDOWN_DEADLINE_S = 1.0
 _DRAIN_SPINS = 50
 # How often a node looks whether its parent is still there [s].
 PARENT_POLL_S = 0.5
+# What a launcher's children get when it dies (PR_SET_PDEATHSIG). Not a stop signal: the kernel
+# sends it again each time the orphan is handed to another of the dying launcher's threads, and
+# those repeats must not count as a person's second signal (which exits without closing the bag).
+# Its default action, before spin_node handles it, ends the process as SIGTERM's would.
+PARENT_DEATH_SIGNAL = signal.SIGUSR1
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -180,7 +185,8 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
 
     SIGINT, SIGTERM and SIGHUP set a flag that the spin loop checks between callbacks (rclpy's
     own handlers would shut the context down under a running callback, which then fails in
-    take/publish like a crash); a second signal exits at once. The shutdown takes the node out
+    take/publish like a crash); a second signal exits at once. PARENT_DEATH_SIGNAL, however often
+    it comes, only begins the stop. The shutdown takes the node out
     of its executor and shuts the executor down before it destroys the node (destroying a node
     its executor still holds spun forever once), and is bounded: past SHUTDOWN_DEADLINE_S the
     process exits hard, printing where it hung. A node whose parent (the launcher) is gone stops
@@ -194,14 +200,13 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
     signalled = threading.Event()
 
     def on_signal(signum, frame) -> None:
-        # Only a second *signal* exits at once: the parent-death signal may be handled after
-        # the parent watch already began the stop, and the recorder must still close its bag.
         if signalled.is_set():
             os._exit(128 + signum)
         signalled.set()
         _begin_stop(stop)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, on_signal)
+    signal.signal(PARENT_DEATH_SIGNAL, lambda signum, frame: _begin_stop(stop))
     threading.Thread(target=_stop_without_parent, args=(stop, os.getppid()), daemon=True).start()
     node = executor = None
     try:
