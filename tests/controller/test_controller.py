@@ -433,3 +433,14 @@ def test_a_warmed_up_controller_meets_every_slot_count_without_new_memory_and_as
     assert resident_mb(os.getpid()) - before < 0.5
     assert [out.obstacles for out in outs] == slot_counts
     assert all(np.array_equal(out.horizon, horizon) for out, horizon in zip(outs, expected))
+
+
+def test_the_dcbf_smooth_distance_stays_finite_and_close_far_from_a_polygon():
+    from nmpcb_controller.formulations.mpc_dcbf import Block
+    params = MpcParams(formulation='mpc_dcbf', solver='ipopt')
+    square = ConvexPolygon.rectangle(0.0, 0.0, 1.0, 1.0)
+    A, b = square.A, square.b
+    for far in (3.0, 1000.0):
+        smooth = float(Block(params, VEHICLE)._smooth_distance(ca.DM(A), ca.DM(b), ca.DM([far, 0.0])))
+        # A smooth maximum of the facet distances: above the largest, by at most log(facets)/kappa.
+        assert far - 0.5 <= smooth <= far - 0.5 + np.log(len(b)) / params.dcbf_sharpness

@@ -24,8 +24,11 @@ class Block(ObstacleBlock):
         self.margins = np.full(self.columns, self.cover.radius + params.clearance_margin)
 
     def _smooth_distance(self, Ai, bi, c):
-        kappa = self.params.dcbf_sharpness
-        return ca.log(ca.sum1(ca.exp(kappa * (ca.mtimes(Ai, c) - bi)))) / kappa
+        # Shifted by the largest term, as log-sum-exp must be: exp of a facet distance times
+        # kappa overflows 70 m out, which the solver's trial points reach.
+        z = self.params.dcbf_sharpness * (ca.mtimes(Ai, c) - bi)
+        top = ca.mmax(z)
+        return (top + ca.log(ca.sum1(ca.exp(z - top)))) / self.params.dcbf_sharpness
 
     def stage(self, k, slots, facets, Xk, Xprev, A, b, h, m, omega, var):
         # The decay runs from the previous stage's own smooth distance, so the first step never
