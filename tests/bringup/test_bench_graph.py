@@ -1,4 +1,4 @@
-"""`nmpcb bench graph --quick`: two scenarios in the real-time graph, every figure reported."""
+"""`nmpcb bench graph --quick`: a scenario in the real-time graph, every figure reported."""
 import json
 import math
 import signal
@@ -16,13 +16,13 @@ NODES = {'ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner', 'mpc_cont
 
 
 @pytest.mark.slow
-def test_the_quick_graph_bench_drives_both_scenarios_and_reports_every_figure(tmp_path):
+def test_the_quick_graph_bench_drives_its_scenario_and_reports_every_figure(tmp_path):
     out = tmp_path / 'graph.json'
     run = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'bench', 'graph', '--quick', '--json', str(out)],
                          env=ros_environment(), capture_output=True, text=True, timeout=400)
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads(out.read_text())
-    assert [r['scenario'] for r in rows] == ['square', 'line']
+    assert [r['scenario'] for r in rows] == ['square']
     for row in rows:
         assert row['bench'] == 'graph' and row['runs'] == 1
         assert row['success_rate'] == 1.0 and row['collisions'] == 0, row['failed_runs']

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, crashed, ros_environment
-from nmpcb_common.node import PARENT_DEATH_SIGNAL
+from nmpcb_common.signals import PARENT_DEATH_SIGNAL
 from nmpcb_evaluation.bench.stops import read_bag
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'

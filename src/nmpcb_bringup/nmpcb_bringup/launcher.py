@@ -21,11 +21,9 @@ from typing import Callable, Dict, List, Optional, TextIO, Tuple
 
 import yaml
 
-from nmpcb_common.node import PARENT_DEATH_SIGNAL
+from nmpcb_common.signals import PARENT_DEATH_SIGNAL, STOP_SIGNALS
 
 DEFAULT_DOMAIN_ID = '42'
-# What stops a graph: Ctrl-C, a supervisor's stop, a closed terminal.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _PR_SET_PDEATHSIG = 1
 
 

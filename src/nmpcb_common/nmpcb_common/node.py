@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from nmpcb_common.cdr import MalformedMessage
 from nmpcb_common.params import field_default, field_info
+from nmpcb_common.signals import PARENT_DEATH_SIGNAL, STOP_SIGNALS
 
 try:  # rclpy's C++ events executor (Jazzy 7.1 and later): a small fraction of the Python work
     # per callback of the wait-set executor, which rebuilds its wait set on every wake-up.
@@ -45,11 +46,6 @@ TEARDOWN_DEADLINE_S = 1.0
 _DRAIN_SPINS = 50
 # How often a node looks whether its parent is still there [s].
 PARENT_POLL_S = 0.5
-# What a launcher's children get when it dies (PR_SET_PDEATHSIG). Not a stop signal: the kernel
-# sends it again each time the orphan is handed to another of the dying launcher's threads, and
-# those repeats must not count as a person's second signal (which exits without closing the bag).
-# Its default action, before spin_node handles it, ends the process as SIGTERM's would.
-PARENT_DEATH_SIGNAL = signal.SIGUSR1
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -204,7 +200,7 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
             os._exit(128 + signum)
         signalled.set()
         _begin_stop(stop)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
     signal.signal(PARENT_DEATH_SIGNAL, lambda signum, frame: _begin_stop(stop))
     threading.Thread(target=_stop_without_parent, args=(stop, os.getppid()), daemon=True).start()

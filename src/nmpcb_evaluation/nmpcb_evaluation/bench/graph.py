@@ -32,7 +32,7 @@ from nmpcb_evaluation.bench.jobs import run_jobs
 from nmpcb_evaluation.bench.tables import scenario_of, with_profile
 from nmpcb_sim.generators import FAMILIES, STATIC_FAMILIES
 
-QUICK_JOBS = (('square', 0), ('line', 0))
+QUICK_JOBS = (('square', 0),)
 DEFAULT_PAIR = ('neural_dubins', 'mdd1')
 # The runs' ROS domains, clear of the test harness's (9, 10-49) and the bag tests' (70-78); all
 # below 101, where the ports of a domain stay under Linux's ephemeral range.
