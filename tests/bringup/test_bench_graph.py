@@ -1,6 +1,7 @@
-"""`nmpcb bench graph --quick`: a scenario in the real-time graph, every figure reported."""
-import json
-import math
+"""`nmpcb bench graph`: stopped by a signal, it stops its graph and journals no half-run.
+
+A graph run to its end, with every figure the bench reports, is in test_cluster.py (on a worker).
+"""
 import signal
 import subprocess
 import sys
@@ -11,29 +12,6 @@ import pytest
 
 from nmpcb_bringup.launcher import ros_environment
 from nmpcb_bringup.procstat import RUN_TAG, processes_tagged
-
-NODES = {'ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner', 'mpc_controller', 'mcap_recorder'}
-
-
-@pytest.mark.slow
-def test_the_quick_graph_bench_drives_its_scenario_and_reports_every_figure(tmp_path):
-    out = tmp_path / 'graph.json'
-    run = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'bench', 'graph', '--quick', '--json', str(out)],
-                         env=ros_environment(), capture_output=True, text=True, timeout=400)
-    assert run.returncode == 0, run.stderr[-3000:]
-    rows = json.loads(out.read_text())
-    assert [r['scenario'] for r in rows] == ['square']
-    for row in rows:
-        assert row['bench'] == 'graph' and row['runs'] == 1
-        assert row['success_rate'] == 1.0 and row['collisions'] == 0, row['failed_runs']
-        for key in ('time_to_goal_s', 'min_clearance_m', 'latency_median_ms', 'latency_p99_ms', 'latency_max_ms'):
-            assert isinstance(row[key], float) and math.isfinite(row[key]) and row[key] > 0, key
-        assert row['latency_median_ms'] <= row['latency_p99_ms'] <= row['latency_max_ms']
-        assert isinstance(row['watchdog_stops'], int) and isinstance(row['missed_cycles'], int)
-        assert set(row['cpu_ms_per_cycle']) == NODES == set(row['peak_rss_mb'])
-        assert all(math.isfinite(v) and v > 0 for v in row['cpu_ms_per_cycle'].values())
-        assert all(math.isfinite(v) and v > 10 for v in row['peak_rss_mb'].values())
-    assert '| neural_dubins + mdd1 | square |' in run.stdout
 
 
 @pytest.mark.slow

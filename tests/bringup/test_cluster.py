@@ -1,11 +1,13 @@
 """Sweeps on a Dask cluster: a scheduler and two workers on loopback, as docs/usage.md starts them on a lab's machines.
 
 `bench tables` on the cluster gives what it gives here and resumes from its journal, `nmpcb
-dataset` writes the same shards, a job's error comes back, and a graph run drives on a worker.
+dataset` writes the same shards, a job's error comes back, and a graph run drives on a worker
+and reports every figure of `bench graph`.
 Whatever talks to the cluster runs in a process of its own: a Dask client leaves threads behind,
 and a later fork of the test process (a local pool) could inherit a lock one of them held.
 """
 import json
+import math
 import os
 import signal
 import subprocess
@@ -24,6 +26,7 @@ from nmpcb_evaluation.bench import graph, tables
 TIMING_KEYS = {'planner_ms', 'controller_ms', 'max_step_ms'}
 # The network's planner: torch in the workers.
 SWEEP = ['--pairs', 'neural_dubins+mdd1', '--runs', '2']
+GRAPH_NODES = {'ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner', 'mpc_controller', 'mcap_recorder'}
 
 
 @pytest.fixture(scope='module')
@@ -141,8 +144,17 @@ def test_graph_runs_at_once_on_one_machine_hold_different_domains():
 
 
 @pytest.mark.slow
-def test_a_graph_run_drives_on_a_cluster_worker(cluster, tmp_path):
+def test_a_graph_run_drives_on_a_cluster_worker_and_reports_every_figure(cluster, tmp_path):
     out = tmp_path / 'graph.json'
-    _nmpcb('bench', 'graph', '--families', 'line', '--runs', '1', '--cluster', cluster, '--json', str(out))
+    run = _nmpcb('bench', 'graph', '--families', 'line', '--runs', '1', '--cluster', cluster, '--json', str(out))
     [row] = json.loads(out.read_text())
-    assert row['runs'] == 1 and row['success_rate'] == 1.0, row['failed_runs']
+    assert row['bench'] == 'graph' and row['scenario'] == 'line' and row['runs'] == 1
+    assert row['success_rate'] == 1.0 and row['collisions'] == 0, row['failed_runs']
+    for key in ('time_to_goal_s', 'min_clearance_m', 'latency_median_ms', 'latency_p99_ms', 'latency_max_ms'):
+        assert isinstance(row[key], float) and math.isfinite(row[key]) and row[key] > 0, key
+    assert row['latency_median_ms'] <= row['latency_p99_ms'] <= row['latency_max_ms']
+    assert isinstance(row['watchdog_stops'], int) and isinstance(row['missed_cycles'], int)
+    assert set(row['cpu_ms_per_cycle']) == GRAPH_NODES == set(row['peak_rss_mb'])
+    assert all(math.isfinite(v) and v > 0 for v in row['cpu_ms_per_cycle'].values())
+    assert all(math.isfinite(v) and v > 10 for v in row['peak_rss_mb'].values())
+    assert '| neural_dubins + mdd1 | line |' in run.stdout

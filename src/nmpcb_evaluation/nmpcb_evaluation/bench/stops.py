@@ -44,8 +44,8 @@ LAUNCHER_EXIT_S = 40.0
 # (50-69) and the bag tests' (70-79), and below 101: the ports of a higher domain reach into
 # Linux's ephemeral range, where another socket may hold them.
 FIRST_DOMAIN, DOMAINS = 80, 20
-QUICK_CYCLES = (('sigint', 'flushing'), ('sigterm', 'driving'), ('sigkill_launcher', 'driving'),
-                ('sigkill_node', 'startup'))
+# A killed launcher's children and its recorder's bag: tests/bringup/test_launcher.py.
+QUICK_CYCLES = (('sigint', 'flushing'), ('sigterm', 'driving'), ('sigkill_node', 'startup'))
 
 
 def cycle_plan(runs: int, seed: int) -> List[tuple]:
