@@ -225,6 +225,7 @@ mpc_controller:
     odom_timeout: 0.3                   # s; older odometry -> brake
     tracks_timeout: 0.3                 # s; obstacles/tracks older than this (or with no stamp near the obstacles') -> every obstacle taken as static, counted tracks_stale
     command_latency: 0.02               # s; from the timer to the command taking effect (compute + transport); the state is predicted to then
+    step_timeout: 0.08                  # s; a step not done this long after it began: command a stop now (step_late), let it end in the background (step_busy meanwhile)
     goal_tolerance: 0.05                 # m; within this of the last plan pose, hold still
     cmd_vel_stamped: true               # publish TwistStamped (false: plain Twist)
     publish_drive: true                 # also publish ackermann drive where ackermann_msgs imports

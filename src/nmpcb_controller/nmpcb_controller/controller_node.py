@@ -36,6 +36,7 @@ from nmpcb_common.plan import Plan
 from nmpcb_common.tracks_cdr import ObstacleTracks, decode_tracks
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import ControlOutput, MpcController, ObstacleMotion
+from nmpcb_controller.deadline import DONE, DeadlineRunner
 from nmpcb_controller.ocp import MpcParams
 
 try:    # ackermann_msgs is not everywhere (not in the PyPI wheels); `drive` only where it is
@@ -59,6 +60,10 @@ class ControllerNodeParams:
     command_latency: float = param(0.02, 's',
                                    'from the timer to the command taking effect (compute + transport); the state is '
                                    'predicted to then')
+    step_timeout: float = param(0.08, 's', 'a step not done this long after it began: command a stop now (counted '
+                                'step_late) and let it end in the background, no new step before it has (counted '
+                                'step_busy); under one control period, so the driver never waits for a command past '
+                                'its watchdog')
     goal_tolerance: float = param(0.5, 'm', 'within this of the last plan pose, hold still')
     cmd_vel_stamped: bool = param(True, '', 'publish TwistStamped (false: plain Twist)')
     publish_drive: bool = param(True, '', 'also publish ackermann drive where ackermann_msgs imports')
@@ -69,9 +74,11 @@ class ControllerNodeParams:
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
                 and 0 <= self.command_latency < 1.0 / self.control_rate
+                and 0 < self.step_timeout < 1.0 / self.control_rate
                 and self.obstacles_timeout > 1.0 / self.control_rate and self.tracks_timeout > 0):
             raise ValueError('control_rate, odom_timeout and tracks_timeout must be positive, goal_tolerance >= 0, '
-                             'command_latency in [0, 1 / control_rate), obstacles_timeout > 1 / control_rate')
+                             'command_latency in [0, 1 / control_rate), step_timeout in (0, 1 / control_rate), '
+                             'obstacles_timeout > 1 / control_rate')
 
 
 PARAMETERS = (('', ControllerNodeParams), ('', MpcParams), ('vehicle.', VehicleParams))
@@ -85,13 +92,14 @@ class ControllerNode(LifecycleNode):
     so; configuring builds the OCPs, activating starts from a fresh warm start.
     """
 
-    def __init__(self):
-        super().__init__('mpc_controller')
+    def __init__(self, **node_kwargs):
+        super().__init__('mpc_controller', **node_kwargs)
         self.p, self.mpc_params, self.vehicle = declare_parameters(self, PARAMETERS)
         if abs(self.mpc_params.dt * self.p.control_rate - 1.0) > 1e-6:
             self.get_logger().warning(f'dt {self.mpc_params.dt} s differs from 1 / control_rate; '
                                       'the prediction and the control period disagree')
         self.controller: Optional[MpcController] = None
+        self._stepper = DeadlineRunner('mpc_step')
         self._active = False
         self._enabled = True
         self.diag = Diagnostics(self)
@@ -133,6 +141,7 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stepper.settle()
         self.controller.reset()
         self._active = True
         self.get_logger().info('active: following plans')
@@ -144,6 +153,7 @@ class ControllerNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stepper.settle()
         self.controller = None
         return TransitionCallbackReturn.SUCCESS
 
@@ -154,6 +164,7 @@ class ControllerNode(LifecycleNode):
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         """Take the operator's button: false stops the car (and holds it), true lets it go on."""
         if request.data and not self._enabled and self.controller is not None:
+            self._stepper.settle()
             self.controller.reset()
         self._enabled = bool(request.data)
         response.success = True
@@ -228,8 +239,12 @@ class ControllerNode(LifecycleNode):
         p = self.mpc_params
         applies = now + self.p.command_latency
         reference = self._plan.sample(applies, p.horizon, p.dt)
-        out = self.controller.step(state, reference, self.inputs.polygons, applies, self.inputs.ids,
-                                   state_time=self.inputs.state_time, motion=self._motion(now))
+        outcome, out = self._stepper.run(self.p.step_timeout, self.controller.step, state, reference,
+                                         self.inputs.polygons, applies, self.inputs.ids,
+                                         state_time=self.inputs.state_time, motion=self._motion(now))
+        if outcome != DONE:
+            self._brake(f'step_{outcome}')
+            return
         self._publish(out.speed, out.yaw_rate, out.steer, out.accel)
         self._publish_local_plan(out)
         self._report(out)
@@ -276,6 +291,10 @@ class ControllerNode(LifecycleNode):
             d.status(DiagnosticStatus.WARN, f'fallback: {out.reason}')
         else:
             d.status(DiagnosticStatus.OK, 'ok')
+
+    def finish(self) -> None:
+        """Let a step in flight end before the node goes (spin_node calls this at shutdown)."""
+        self._stepper.close()
 
 
 # Four checks a period: a lost scan delays a step to obstacles_timeout plus at most a quarter
