@@ -34,7 +34,7 @@ def test_a_late_step_that_raised_raises_at_the_next_call():
     runner.close()
 
 
-def test_the_node_commands_a_stop_in_place_of_a_step_past_its_timeout_and_none_starts_meanwhile():
+def test_the_node_commands_a_stop_with_the_steering_held_in_place_of_a_step_past_its_timeout():
     import numpy as np
     import rclpy
 
@@ -46,7 +46,8 @@ def test_the_node_commands_a_stop_in_place_of_a_step_past_its_timeout_and_none_s
     try:
         node = ControllerNode(context=context)
         commands, release = [], threading.Event()
-        node._publish = lambda speed, *rest: commands.append((time.monotonic(), speed))
+        node._publish = lambda speed, yaw_rate, steer, accel: commands.append((time.monotonic(), speed, steer))
+        node._commanded_steer = 0.3      # what the car steers with when the step hangs
         node.controller.step = lambda *args, **kwargs: release.wait(2.0)
         node.inputs.state, node.inputs.state_time = np.array([0.0, 0.0, 2.0, 0.0]), node.inputs.now()
         xs = np.arange(0.0, 20.0, 0.5)
@@ -54,7 +55,8 @@ def test_the_node_commands_a_stop_in_place_of_a_step_past_its_timeout_and_none_s
         started = time.monotonic()
         node._step()
         node._step()
-        assert [speed for _, speed in commands] == [0.0, 0.0]      # a stop for the late step, one while busy
+        # A stop for the late step and one while it runs, each with the steering held.
+        assert [(speed, steer) for _, speed, steer in commands] == [(0.0, 0.3), (0.0, 0.3)]
         assert commands[0][0] - started < node.p.step_timeout + 0.05
         assert node.diag.counters['step_late'] == 1 and node.diag.counters['step_busy'] == 1
         release.set()

@@ -100,6 +100,7 @@ class ControllerNode(LifecycleNode):
                                       'the prediction and the control period disagree')
         self.controller: Optional[MpcController] = None
         self._stepper = DeadlineRunner('mpc_step')
+        self._commanded_steer = 0.0
         self._active = False
         self._enabled = True
         self.diag = Diagnostics(self)
@@ -252,9 +253,12 @@ class ControllerNode(LifecycleNode):
     def _brake(self, why: str) -> None:
         self.diag.count(why)
         self.diag.status(DiagnosticStatus.WARN if why != 'at_goal' else DiagnosticStatus.OK, why)
-        self._publish(0.0, 0.0, 0.0, -self.vehicle.max_accel)
+        # The steering held, as cmd_vel's zero speed means to the driver: the stops the controller
+        # certifies brake with the steering the car has.
+        self._publish(0.0, 0.0, self._commanded_steer, -self.vehicle.max_accel)
 
     def _publish(self, speed: float, yaw_rate: float, steer: float, accel: float) -> None:
+        self._commanded_steer = steer
         stamp = self.get_clock().now().to_msg()
         twist = Twist()
         twist.linear.x, twist.angular.z = float(speed), float(yaw_rate)
