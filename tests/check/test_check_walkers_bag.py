@@ -34,8 +34,13 @@ def test_a_walker_walking_into_the_standing_car_is_recorded_and_checked_apart(tm
         graph.subscribe('sim/ground_truth_moving', MarkerArray)
         graph.subscribe('obstacles', MarkerArray)
         graph.wait_for('odom', Odometry, timeout=20)
-        time.sleep(2.0)   # the recorder discovers the sim's topics
         pub = graph.publisher('cmd_vel', TwistStamped)
+        # The one command must be in the bag: the sim and the recorder (which looks for new
+        # topics every second) both subscribed first.
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.5)   # the recorder's subscription matched on its side too
         start = TwistStamped()
         start.twist.linear.x = 0.01   # a command to move starts the run's clock; the car hardly moves
         pub.publish(start)
