@@ -29,11 +29,9 @@ class DeadlineRunner:
         A late step's result is dropped when it ends; its exception, if it raised one, is
         raised by the next call.
         """
-        if self._late is not None:
-            if not self._late.done():
-                return BUSY, None
-            late, self._late = self._late, None
-            late.result()
+        if self._late is not None and not self._late.done():
+            return BUSY, None
+        self.settle()
         future = self._pool.submit(step, *args, **kwargs)
         try:
             return DONE, future.result(timeout=timeout)
