@@ -4,6 +4,7 @@ import pytest
 from nmpcb_common.plan import time_parametrize
 from nmpcb_planner.dubins import (
     WORDS,
+    DubinsPath,
     candidate_paths,
     dubins_poses,
     shortest_path,
@@ -118,3 +119,20 @@ def test_turn_and_straight_beside_the_car_turns_the_other_way():
     path = turn_and_straight([0.0, 0.0, 0.0], [0.5, 0.5], 2.0)
     assert path.word == 'RSR' and path.segments[0] > np.pi * 2.0
     assert turn_and_straight([0.0, 0.0, 0.0], [5.0, 0.0], 2.0).length == pytest.approx(5.0)
+
+
+
+@pytest.mark.parametrize('word, segments, back', [
+    ('LSL', (np.pi / 2, 1.0, np.pi / 2), 0.0),          # one way round: no turning back
+    ('LSR', (np.pi / 2, 1.0, np.pi / 2), np.pi),        # out and back to the same heading
+    ('RSR', (2 * np.pi, 1.0, 0.3), 2 * np.pi),          # once round a circle first
+    ('RLR', (0.5, 1.0, 0.0), 1.0),                      # the middle arc undoes the first
+])
+def test_turning_back_is_the_turning_beyond_the_net_heading_change(word, segments, back):
+    radius = 2.0         # arcs given in rad, the straight in m
+    path = DubinsPath(np.zeros(3), radius, word, tuple(v if w == 'S' else v * radius for w, v in zip(word, segments)))
+    assert path.turning_back == pytest.approx(back, abs=1e-9)
+    poses, _ = path.sample(0.01)
+    heading = np.unwrap(poses[:, 2])
+    net = np.angle(np.exp(1j * (heading[-1] - heading[0])))
+    assert np.sum(np.abs(np.diff(heading))) - abs(net) == pytest.approx(back, abs=0.02)

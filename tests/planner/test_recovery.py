@@ -15,7 +15,7 @@ from nmpcb_common.geometry import ConvexPolygon, clearance
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
-from nmpcb_evaluation.bench.tables import Setup, make_planner
+from nmpcb_evaluation.bench.tables import Setup, make_planner, scenario_of
 from nmpcb_evaluation.closed_loop import run_closed_loop
 from nmpcb_evaluation.testing import BENT_WALL, BOX, DEADLOCK_GOAL, deadlock_scenario
 from nmpcb_planner.recovery import NORMAL, REVERSE, ROUTE, UNREACHABLE, Recovery, RecoveryParams
@@ -109,6 +109,30 @@ def test_the_route_round_a_pocket_is_one_the_car_can_drive_from_where_it_backed_
     assert np.max(turn[:-1]) <= 1.0 / recovery.turning_radius        # drawn at 1.2 times it, joins included
     assert min(clearance(CAR.footprint(*p), BENT_WALL) for p in poses) >= PARAMS.route_clearance
     assert np.hypot(*(poses[-1, :2] - GOAL[:2])) < 1.0
+
+
+def test_a_route_drawn_while_backing_out_of_a_cul_de_sac_never_loops():
+    # The benchmarks' trap 0 on the paper's car: backed out to 6.5 m, the only hop onto the route
+    # round the trap went once round a circle first, which took the graph's car out of its time.
+    setup = Setup.of('sim_paper')
+    car, planner = setup.vehicle, setup.planner
+    recovery = Recovery(planner.recovery, car, planner.radius_factor * car.min_turning_radius,
+                        planner.goal_decel, planner.path_step)
+    scenario = scenario_of('trap', 0)
+    goal = np.asarray(scenario.goal, dtype=float)
+    routes = 0
+    for x in np.arange(5.5, 7.6, 0.25):
+        pose = np.array([x, -0.14, -0.03])
+        route = recovery._search(pose, goal, scenario.obstacles, forward_only=True, drivable=True)
+        if route is None:
+            continue                                # the car backs on
+        routes += 1
+        step = np.diff(route, axis=0)
+        heading = np.unwrap(np.arctan2(step[:, 1], step[:, 0]))
+        net = np.angle(np.exp(1j * (heading[-1] - heading[0])))
+        assert np.sum(np.abs(np.diff(heading))) - abs(net) < np.pi, x
+        assert np.sum(np.hypot(*step.T)) < 1.2 * np.hypot(*(goal[:2] - pose[:2])), x
+    assert routes >= 3
 
 
 def test_a_car_stuck_nearer_than_the_reverse_clearance_still_backs_away():

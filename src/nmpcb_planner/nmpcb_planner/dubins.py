@@ -83,6 +83,14 @@ class DubinsPath:
     def length(self) -> float:
         return float(sum(self.segments))
 
+    @property
+    def turning_back(self) -> float:
+        """The angle (rad) the path turns beyond its net heading change: 0 for one turn, 2 pi for a loop."""
+        turns = [(1.0 if letter == 'L' else -1.0) * length / self.radius
+                 for letter, length in zip(self.word, self.segments) if letter != 'S']
+        net = float(np.arctan2(np.sin(sum(turns)), np.cos(sum(turns))))
+        return float(sum(abs(a) for a in turns) - abs(net))
+
     def sample(self, step: float) -> Tuple[np.ndarray, np.ndarray]:
         """Poses (M, 3) every `step` metres of arc length, and their arc lengths s (M,).
 

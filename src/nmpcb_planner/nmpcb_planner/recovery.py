@@ -14,7 +14,8 @@ the car makes progress (the planner plans as usual) and takes over when it does 
   the rear axle half the car's width plus `route_clearance` from them where it can, leaving
   the way the car faces where it can. An A* route turns on the spot where the car cannot, so
   it is redrawn as Dubins hops from the car's pose (turns of `route_turn_margin` times the
-  tightest, the footprint `route_clearance` clear); backing out goes on until that succeeds.
+  tightest, the footprint `route_clearance` clear, no hop turning back on itself by more than
+  half a turn: no loops); backing out goes on until that succeeds.
   The route becomes the plan, at `route_speed`, slower where it turns (`route_lateral_accel`).
   It is searched again when the obstacles block it or the car strays from it, and followed
   until the car is `clear_distance` nearer the goal than where it got stuck; then the planner
@@ -39,6 +40,8 @@ from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.dubins import candidate_paths, turn_and_straight
 
 NORMAL, REVERSE, ROUTE, UNREACHABLE = 'normal', 'reverse', 'route', 'unreachable'
+# A hop that turns back on itself by more than half a turn loops: a geometric fact, not a tunable.
+LOOP_TURN = math.pi
 
 
 @dataclass(frozen=True)
@@ -248,7 +251,10 @@ class Recovery:
         Each hop is a clear Dubins path to a point of the route within `route_join_distance`
         (with the route's heading there), the one that leaves the shortest way to the end; only
         the first hop, which may have to turn the car round, may be longer than `route_detour`
-        times the stretch of route it replaces. Every pose stays in `bounds`.
+        times the stretch of route it replaces. No hop turns back on itself by more than
+        LOOP_TURN: where only a loop joins the route, the car must back out further (a loop
+        drawn from too near a turn of the route took the car once round a 33 m circle and
+        out of its time, docs/benchmarks.md). Every pose stays in `bounds`.
         """
         p = self.params
         step = np.diff(route, axis=0)
@@ -263,7 +269,8 @@ class Recovery:
             # The hop that makes the whole way shortest first; after the first, no loops.
             candidates = sorted(((path.length + along[-1] - along[j], -j, j, path) for j in joins
                                  for path in self._hops(here, route, heading, j, radius)
-                                 if not hops or path.length <= p.route_detour * (along[j] - along[i])),
+                                 if path.turning_back <= LOOP_TURN
+                                 and (not hops or path.length <= p.route_detour * (along[j] - along[i]))),
                                 key=lambda c: c[:2])
             hop = None
             for _, _, j, path in candidates:
