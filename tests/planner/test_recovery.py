@@ -28,7 +28,7 @@ WALL = BENT_WALL[0]
 
 def _recovery(**changes) -> Recovery:
     return Recovery(replace(PARAMS, **changes), CAR, turning_radius=1.2 * CAR.min_turning_radius,
-                    goal_decel=1.0, path_step=0.25)
+                    goal_decel=1.0, path_step=0.25, goal_tolerance=1.0)
 
 
 def test_a_car_that_comes_nearer_the_goal_is_left_alone():
@@ -117,7 +117,7 @@ def test_a_route_drawn_while_backing_out_of_a_cul_de_sac_never_loops():
     setup = Setup.of('sim_paper')
     car, planner = setup.vehicle, setup.planner
     recovery = Recovery(planner.recovery, car, planner.radius_factor * car.min_turning_radius,
-                        planner.goal_decel, planner.path_step)
+                        planner.goal_decel, planner.path_step, planner.goal_tolerance)
     scenario = scenario_of('trap', 0)
     goal = np.asarray(scenario.goal, dtype=float)
     routes = 0
@@ -133,6 +133,28 @@ def test_a_route_drawn_while_backing_out_of_a_cul_de_sac_never_loops():
         assert np.sum(np.abs(np.diff(heading))) - abs(net) < np.pi, x
         assert np.sum(np.hypot(*step.T)) < 1.2 * np.hypot(*(goal[:2] - pose[:2])), x
     assert routes >= 3
+
+
+@pytest.mark.parametrize('held', ['short_of_the_end', 'where_it_stalled'])
+def test_backing_out_ends_where_a_controller_holds_the_car_or_it_does_not_back(held):
+    # The graph's controller holds still within its tolerance of a plan's end (trap 0 stood there
+    # for 40 s); a controller that refuses to back leaves the car where it stalled.
+    recovery = _recovery(route_look_spacing=100.0)          # one look for a route, at the start
+    pose, step = _stall_before_the_wall(recovery, PARAMS.progress_window + 0.5)
+    assert step.source == REVERSE
+    t = PARAMS.progress_window + 0.5
+    if held == 'short_of_the_end':
+        pose = pose - [recovery._reverse_length - 0.8 * recovery.goal_tolerance, 0.0, 0.0]
+    steps = []
+    while t < 2.5 * PARAMS.progress_window and (not steps or steps[-1].source == REVERSE):
+        steps.append(recovery.step(pose, GOAL, [WALL], t))
+        t += 0.1
+    assert steps[-1].source == ROUTE
+    waited = 0.1 * (len(steps) - 1)
+    if held == 'short_of_the_end':
+        assert waited < 0.15
+    else:
+        assert PARAMS.progress_window - 0.6 <= waited <= PARAMS.progress_window + 0.2
 
 
 def test_a_car_stuck_nearer_than_the_reverse_clearance_still_backs_away():

@@ -110,7 +110,8 @@ class NeuralDubinsPlanner:
             if params.torchscript:
                 self.checkpoint.model = export_torchscript(self.checkpoint.model)
         self._geometry_cache = (None, np.zeros((0, 2)), np.zeros(0))
-        self.recovery = Recovery(params.recovery, vehicle, self.radius, params.goal_decel, params.path_step)
+        self.recovery = Recovery(params.recovery, vehicle, self.radius, params.goal_decel, params.path_step,
+                                 params.goal_tolerance)
         self.reset()
         self._reached = False
 

@@ -7,9 +7,11 @@ the car makes progress (the planner plans as usual) and takes over when it does 
   `progress_window` (a stall fails this, and so does a loop).
 - **Backing out**: along the car's axis, at `reverse_speed`, while the footprint keeps
   `reverse_clearance` from every obstacle, until a route leaves the way the car faces and the
-  car can drive it (looked for every `route_look_spacing` of travel) or `reverse_distance` is
-  backed; the controller checks every command against its certified stop, in reverse as
-  forwards.
+  car can drive it (looked for every `route_look_spacing` of travel), or `reverse_distance` is
+  backed, or the car has not backed `progress_distance` further within `progress_window`. The
+  way is drawn the planner's goal tolerance longer (where clear), since a controller holds the
+  car within its tolerance of a plan's end. The controller checks every command against its
+  certified stop, in reverse as forwards.
 - **A route**: A* over the obstacles the planner is given (perception's memory included) keeps
   the rear axle half the car's width plus `route_clearance` from them where it can, leaving
   the way the car faces where it can. An A* route turns on the spot where the car cannot, so
@@ -97,9 +99,10 @@ class Recovery:
     """The recovery state of one episode (one goal); `reset()` starts the next."""
 
     def __init__(self, params: RecoveryParams, vehicle: VehicleParams, turning_radius: float,
-                 goal_decel: float, path_step: float):
+                 goal_decel: float, path_step: float, goal_tolerance: float):
         self.params, self.vehicle = params, vehicle
         self.turning_radius, self.goal_decel, self.path_step = turning_radius, goal_decel, path_step
+        self.goal_tolerance = goal_tolerance
         self.deadlocks = 0              # deadlocks detected (all episodes)
         self.reset()
 
@@ -142,7 +145,10 @@ class Recovery:
                 route = self._search(pose, goal, obstacles, forward_only=True, drivable=True)
                 if route is not None:
                     self._follow(route, distance, t)
-            if self.mode == REVERSE and backed < self._reverse_length - self.path_step:
+            # The way ends where the car is held (or reverse_distance); a controller that refuses
+            # to back may not keep the car backing out for ever.
+            end = min(p.reverse_distance, self._reverse_length - self.goal_tolerance) - self.path_step
+            if self.mode == REVERSE and backed < end and not self._stuck(-backed, t):
                 return RecoveryStep(REVERSE, self._reverse_plan(pose, self._reverse_length - backed, t))
             if self.mode == REVERSE:
                 self._search_again(pose, goal, obstacles, distance, t)
@@ -163,6 +169,7 @@ class Recovery:
             return
         self._reverse_from, self._reverse_length = pose.copy(), self._clear_behind(pose, obstacles)
         self.mode, self._next_look = REVERSE, 0.0
+        self._restart_watch(0.0, t)         # backing out, progress is the way backed
 
     def _search_again(self, pose, goal, obstacles, distance: float, t: float) -> None:
         # A route the car cannot join as it stands is still better than none: it leads away.
@@ -192,17 +199,21 @@ class Recovery:
     # --- backing out ------------------------------------------------------------------------
 
     def _clear_behind(self, pose: np.ndarray, obstacles) -> float:
-        """Return how far the car can back out along its axis, its footprint reverse_clearance clear (or no nearer)."""
+        """Return how far the car can back out along its axis, its footprint reverse_clearance clear (or no nearer).
+
+        At most `reverse_distance` and the goal tolerance beyond, where the car is held.
+        """
         p, veh = self.params, self.vehicle
+        reach = p.reverse_distance + self.goal_tolerance
         back = -np.array([np.cos(pose[2]), np.sin(pose[2])])
         near = [o for o in obstacles
                 if np.hypot(*(o.centroid - pose[:2])) - o.bounding_radius
-                <= p.reverse_distance + veh.footprint_radius + p.reverse_clearance]
+                <= reach + veh.footprint_radius + p.reverse_clearance]
         # A car stuck nearer than reverse_clearance (drift, a lagging brake) may still back away:
         # the way back must only never come nearer than where it stands.
         needed = min(p.reverse_clearance, clearance(veh.footprint(*pose), near)) if near else 0.0
         clear = 0.0
-        for s in np.arange(self.path_step, p.reverse_distance + 1e-9, self.path_step):
+        for s in np.arange(self.path_step, reach + 1e-9, self.path_step):
             x, y = pose[:2] + s * back
             if near and clearance(veh.footprint(x, y, pose[2]), near) < needed:
                 break
