@@ -189,6 +189,46 @@ def test_a_goal_no_route_reaches_is_given_up_and_taken_up_again_when_a_way_opens
     assert step.source == ROUTE
 
 
+def _straight(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, 200)[:, None]
+    return np.column_stack([start[:2] + s * (end[:2] - start[:2]), np.zeros(len(s))])
+
+
+def test_a_way_to_the_goal_through_a_wall_is_left_for_a_route_round_it_at_once():
+    pose = np.array([2.0, 0.0, 0.0])                     # the wall 12 m ahead, the goal behind it
+    recovery = _recovery()
+    step = recovery.round_blocked(pose, GOAL, _straight(pose, GOAL), [WALL], 0.0)
+    assert step.source == ROUTE and recovery.mode == ROUTE and recovery.deadlocks == 0
+    poses = step.plan.poses
+    assert np.hypot(*(poses[0, :2] - pose[:2])) < 0.3 and abs(poses[0, 2]) < 0.1     # driven from the car on
+    assert min(clearance(CAR.footprint(*p), [WALL]) for p in poses) >= PARAMS.route_clearance
+    assert np.hypot(*(poses[-1, :2] - GOAL[:2])) < 1.0
+    # It is followed as a route after a deadlock is, until the car is clear_distance nearer the goal.
+    assert recovery.step(pose + [1.0, 0.0, 0.0], GOAL, [WALL], 0.1).source == ROUTE
+    # A usable target of the planner's own ends it at once.
+    released = _recovery()
+    released.round_blocked(pose, GOAL, _straight(pose, GOAL), [WALL], 0.0)
+    released.release(pose, GOAL, 0.1)
+    assert released.mode == NORMAL and not released.guiding
+    assert released.step(pose, GOAL, [WALL], 0.2) is None
+    past_the_wall = np.array([19.0, 9.5, 0.0])
+    assert np.hypot(*(GOAL[:2] - past_the_wall[:2])) < np.hypot(*(GOAL[:2] - pose[:2])) - PARAMS.clear_distance
+    assert recovery.step(past_the_wall, GOAL, [WALL], 0.2) is None
+
+
+@pytest.mark.parametrize('case', ['clear_way', 'turned_off', 'just_looked'])
+def test_a_clear_way_is_kept_and_a_blocked_one_is_looked_at_no_more_often_than_the_replan_period(case):
+    recovery = _recovery(route_round_blocked_goal=case != 'turned_off')
+    pose = np.array([2.0, 0.0, 0.0])
+    obstacles = [] if case == 'clear_way' else [WALL]
+    if case == 'just_looked':
+        recovery.round_blocked(pose, GOAL, _straight(pose, GOAL), [WALL, *BOX], 0.0)       # no way round: none
+        assert recovery.mode == NORMAL
+    t = PARAMS.route_replan_period - 0.1 if case == 'just_looked' else 0.0
+    assert recovery.round_blocked(pose, GOAL, _straight(pose, GOAL), obstacles, t) is None
+    assert recovery.mode == NORMAL
+
+
 def test_the_parameters_are_checked():
     with pytest.raises(ValueError):
         RecoveryParams(progress_window=0.0)

@@ -13,7 +13,8 @@ time-parametrised at the reference speed (each pose with its time).
 With the network, each step: rasterise the obstacles in the episode's scene frame, run the decoder
 one tick from its carried LSTM state on the current pose, decode the target, check it (finite,
 footprint clear of obstacles by `target_clearance`, reachable by a Dubins curve without a
-loop), else fall back to the last good target, else to the goal; count the fallback. An episode
+loop), else fall back to the last good target, else to the goal (or, where the way there is
+blocked, a route round: nmpcb_planner.recovery); count the fallback. An episode
 starts when the goal changes: its start pose and goal fix the scene frame and the encoder's
 Dubins reference. Near the goal the plan goes to the goal itself and slows to a stop there;
 within `goal_tolerance` the plan holds where the car is. A goal the car's footprint cannot
@@ -180,20 +181,28 @@ class NeuralDubinsPlanner:
             self._reached = True
             return self._hold(pose, t)
         recovering = self.recovery.step(pose, goal, obstacles, t)
-        if recovering is not None:
+        if recovering is not None and not self.recovery.guiding:
             return PlannerResult(recovering.plan, recovering.plan.end, recovering.source)
         if self.checkpoint is None or to_goal <= self._goal_distance():
+            self.recovery.release(pose, goal, t)
             return self._to(pose, goal, t, 'goal', stop=True)
         target, path, fallback = self._predict(pose, obstacles, key)
         if not fallback:
+            self.recovery.release(pose, goal, t)
             self._last_target = target
             return self._along(path, target, t, 'network')
         self.fallbacks[fallback] += 1
+        if recovering is not None:
+            return PlannerResult(recovering.plan, recovering.plan.end, recovering.source, fallback)
         if self._last_target is not None:
             path, target = self._usable(pose, self._last_target, obstacles)
             if path is not None:
                 return self._along(path, target, t, 'last_target', fallback=fallback)
-        return self._to(pose, goal, t, 'goal', stop=True, fallback=fallback)
+        to_goal = self._to(pose, goal, t, 'goal', stop=True, fallback=fallback)
+        round_blocked = self.recovery.round_blocked(pose, goal, to_goal.plan.poses, obstacles, t)
+        if round_blocked is not None:
+            return PlannerResult(round_blocked.plan, round_blocked.plan.end, round_blocked.source, fallback)
+        return to_goal
 
     def _goal_distance(self) -> float:
         if self.params.goal_distance > 0:

@@ -22,6 +22,11 @@ the car makes progress (the planner plans as usual) and takes over when it does 
   It is searched again when the obstacles block it or the car strays from it, and followed
   until the car is `clear_distance` nearer the goal than where it got stuck; then the planner
   plans again.
+- **A blocked way**: where the planner has no usable target of its own and its way to the goal
+  is not `route_clearance` clear (`route_round_blocked_goal`), the car follows a route it can
+  drive at once, without a deadlock or backing out, until the planner has a usable target again
+  (`release`); where it can drive none, the planner's way stands (looked for again after
+  `route_replan_period`).
 - **Unreachable**: no route at all, even as tight as the car itself, when the deadlock is
   found (or later): the goal is given up and the car holds still; the route is searched again
   every `route_replan_period`, in case the obstacles change.
@@ -74,6 +79,8 @@ class RecoveryParams:
                                        'again) this often')
     clear_distance: float = param(10.0, 'm', 'the route is followed until the car is this much nearer the goal than '
                                   'where it got stuck')
+    route_round_blocked_goal: bool = param(True, '', 'where the planner has no usable target and the way to the goal '
+                                           'is blocked, follow a route round at once (off: that way, until a deadlock)')
 
     def __post_init__(self):
         for name in ('progress_window', 'progress_distance', 'reverse_speed', 'route_resolution',
@@ -108,11 +115,13 @@ class Recovery:
 
     def reset(self) -> None:
         self.mode = NORMAL
+        self.guiding = False            # the route is round a blocked way, not out of a deadlock
         self._best = math.inf           # nearest the car came to the goal since the last progress
         self._best_time = -math.inf
         self._stuck_distance = math.inf
         self._route: Optional[np.ndarray] = None
         self._route_time = -math.inf
+        self._guide_time = -math.inf
         self._reverse_from: Optional[np.ndarray] = None
         self._reverse_length = 0.0
         self._next_look = 0.0
@@ -131,7 +140,7 @@ class Recovery:
                 return None
             self._deadlock(pose, goal, distance, obstacles, t)
         elif distance <= self._stuck_distance - p.clear_distance:
-            self.mode = NORMAL
+            self.mode, self.guiding = NORMAL, False
             self._restart_watch(distance, t)
             return None
         elif self.mode == ROUTE and self._stuck(distance, t):
@@ -159,9 +168,33 @@ class Recovery:
             return RecoveryStep(UNREACHABLE, Plan.hold(pose, t))
         return RecoveryStep(ROUTE, self._route_plan(pose, t))
 
+    def round_blocked(self, pose: np.ndarray, goal: np.ndarray, way: np.ndarray, obstacles: Sequence[Obstacle],
+                      t: float) -> Optional[RecoveryStep]:
+        """Return a route round what blocks `way` (poses (M, 3) to the goal) to follow at once, else None."""
+        p = self.params
+        if (not (p.enabled and p.route_round_blocked_goal) or self.mode != NORMAL
+                or t - self._guide_time < p.route_replan_period
+                or _FootprintDiscs(self.vehicle, p.route_clearance, obstacles).clear(way)):
+            return None
+        self._guide_time = t
+        route = self._search(pose, goal, obstacles, drivable=True)
+        if route is None:
+            return None
+        self._stuck_distance = float(np.hypot(*(goal[:2] - pose[:2])))
+        self._follow(route, self._stuck_distance, t)
+        self.guiding = True
+        return RecoveryStep(ROUTE, self._route_plan(pose, t))
+
+    def release(self, pose: np.ndarray, goal: np.ndarray, t: float) -> None:
+        """End a route round a blocked way: the planner has a usable target again."""
+        if self.guiding:
+            self.mode, self.guiding = NORMAL, False
+            self._restart_watch(float(np.hypot(*(goal[:2] - pose[:2]))), t)
+
     def _deadlock(self, pose: np.ndarray, goal: np.ndarray, distance: float, obstacles, t: float) -> None:
         """Give the goal up when no route reaches it at all; else start backing out."""
         self.deadlocks += 1
+        self.guiding = False
         self._stuck_distance = min(self._stuck_distance, distance) if self.mode == ROUTE else distance
         self._restart_watch(distance, t)
         if self._search(pose, goal, obstacles) is None:
