@@ -198,7 +198,7 @@ def test_a_way_to_the_goal_through_a_wall_is_left_for_a_route_round_it_at_once()
     pose = np.array([2.0, 0.0, 0.0])                     # the wall 12 m ahead, the goal behind it
     recovery = _recovery()
     step = recovery.round_blocked(pose, GOAL, _straight(pose, GOAL), [WALL], 0.0)
-    assert step.source == ROUTE and recovery.mode == ROUTE and recovery.deadlocks == 0
+    assert step.source == ROUTE and recovery.mode == ROUTE and recovery.deadlocks == 0 and recovery.blocked_ways == 1
     poses = step.plan.poses
     assert np.hypot(*(poses[0, :2] - pose[:2])) < 0.3 and abs(poses[0, 2]) < 0.1     # driven from the car on
     assert min(clearance(CAR.footprint(*p), [WALL]) for p in poses) >= PARAMS.route_clearance

@@ -150,8 +150,11 @@ class PlannerNode(LifecycleNode):
         recovery = self.core.recovery
         self.diagnostics.set('recovery', recovery.mode)
         self.diagnostics.set('deadlocks', recovery.deadlocks)
+        self.diagnostics.set('blocked_ways', recovery.blocked_ways)
         if result.source == UNREACHABLE:
             self.diagnostics.status(DiagnosticStatus.ERROR, 'goal_unreachable: no route to the goal; holding')
+        elif result.source == ROUTE and recovery.guiding:
+            self.diagnostics.status(DiagnosticStatus.OK, 'route round a blocked way')
         elif result.source in (REVERSE, ROUTE):
             self.diagnostics.status(DiagnosticStatus.WARN, f'recovering from a deadlock: {result.source}')
         elif result.source != 'refused':

@@ -111,6 +111,7 @@ class Recovery:
         self.turning_radius, self.goal_decel, self.path_step = turning_radius, goal_decel, path_step
         self.goal_tolerance = goal_tolerance
         self.deadlocks = 0              # deadlocks detected (all episodes)
+        self.blocked_ways = 0           # routes taken round a blocked way (all episodes)
         self.reset()
 
     def reset(self) -> None:
@@ -183,6 +184,7 @@ class Recovery:
         self._stuck_distance = float(np.hypot(*(goal[:2] - pose[:2])))
         self._follow(route, self._stuck_distance, t)
         self.guiding = True
+        self.blocked_ways += 1
         return RecoveryStep(ROUTE, self._route_plan(pose, t))
 
     def release(self, pose: np.ndarray, goal: np.ndarray, t: float) -> None:
