@@ -312,7 +312,7 @@ class Recovery:
         hops, here, i = [], np.asarray(pose, dtype=float), 0
         while i < len(route) - 1:
             joins = np.flatnonzero((along > along[i]) & (along <= along[i] + p.route_join_distance))[::-spacing]
-            # The hop that makes the whole way shortest first; after the first, no loops.
+            # The hop that makes the whole way shortest first; after the first, no long detours.
             candidates = sorted(((path.length + along[-1] - along[j], -j, j, path) for j in joins
                                  for path in self._hops(here, route, heading, j, radius)
                                  if path.turning_back <= LOOP_TURN
