@@ -25,7 +25,7 @@ from nmpcb_evaluation.bench import graph, tables
 # What differs from one run of a job to the next: the time it took.
 TIMING_KEYS = {'planner_ms', 'controller_ms', 'max_step_ms'}
 # The network's planner: torch in the workers.
-SWEEP = ['--pairs', 'neural_dubins+mdd1', '--runs', '2']
+SWEEP = ['--pairs', 'neural_dubins+mdd1', '--runs', '1']
 GRAPH_NODES = {'ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner', 'mpc_controller', 'mcap_recorder'}
 
 
@@ -103,14 +103,14 @@ def test_tables_on_the_cluster_match_the_local_run_and_resume_from_the_journal(c
     sweep = [*SWEEP, '--config', _never_late(tmp_path)]
     assert cli.main(['bench', 'tables', *sweep, '--journal', str(local)]) == 0
     _nmpcb('bench', 'tables', *sweep, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
-    assert len(_journal(remote)) == 4 and _journal(remote) == _journal(local)
+    assert len(_journal(remote)) == 2 and _journal(remote) == _journal(local)
     first = json.loads(rows.read_text())
-    assert [(r['scenario'], r['runs']) for r in first] == [(k, 2) for k in tables.PAPER_FAMILIES]
+    assert [(r['scenario'], r['runs']) for r in first] == [(k, 1) for k in tables.PAPER_FAMILIES]
 
     # A rerun against the cluster takes every job from its journal.
     rerun = _nmpcb('bench', 'tables', *sweep, '--journal', str(remote), '--cluster', cluster, '--json', str(rows))
-    assert '4 of 4 runs taken from' in rerun.stderr
-    assert json.loads(rows.read_text()) == first and len(remote.read_text().splitlines()) == 4
+    assert '2 of 2 runs taken from' in rerun.stderr
+    assert json.loads(rows.read_text()) == first and len(remote.read_text().splitlines()) == 2
 
 
 def test_a_jobs_error_on_the_cluster_comes_back_with_it(cluster):

@@ -14,7 +14,7 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from std_msgs.msg import String
 
@@ -38,6 +38,8 @@ FINAL_REPORT_S = 2.0
 WARM_UP_S = 300.0
 # Resident memory that grows by more than this after the warm-up counts as a leak [MiB].
 FLAT_MB = 2.0
+# --quick: two scenarios (one reset between them), within a minute at most.
+QUICK_SCENARIOS, QUICK_MINUTES = 2, 1.0
 
 
 def soak_family(i: int) -> str:
@@ -50,7 +52,8 @@ def soak_scenario(i: int, config: str):
     return scenario_of(soak_family(i), i // len(STATIC_FAMILIES), config)
 
 
-def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper') -> List[dict]:
+def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper', scenarios: Optional[int] = None) -> List[dict]:
+    """Drive scenario after scenario for `minutes`, or until `scenarios` of them have ended."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario_dir = Path(tempfile.mkdtemp(prefix='nmpcb-soak-'))
     first = soak_scenario(0, config)
@@ -84,7 +87,7 @@ def run_soak(minutes: float, out_dir: Path, config: str = 'sim_paper') -> List[d
             raise RuntimeError(f'the graph did not start (status {monitor.status}, dead: {group.dead()})')
         i = 0
         scenario = first
-        while time.monotonic() < deadline and not group.dead():
+        while time.monotonic() < deadline and not group.dead() and (scenarios is None or i < scenarios):
             begun = time.monotonic()
             if i:
                 scenario = soak_scenario(i, config)
@@ -152,4 +155,6 @@ def _plot(memory: List[Dict], path: Path) -> None:
 
 
 def run_bench(quick: bool = False, minutes: float = 30.0, out_dir: Path = Path('runs/soak')) -> list:
-    return run_soak(1.0 if quick else minutes, out_dir)
+    if quick:
+        return run_soak(QUICK_MINUTES, out_dir, scenarios=QUICK_SCENARIOS)
+    return run_soak(minutes, out_dir)
