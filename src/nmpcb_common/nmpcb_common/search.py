@@ -28,14 +28,27 @@ class SearchParams:
     smoothing_window: float = 3.0      # moving-average window along the path [m]
 
 
-def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Signed distance (len(ys), len(xs)) from each grid point to the nearest obstacle."""
-    px, py = np.meshgrid(xs, ys)
-    points = np.column_stack([px.ravel(), py.ravel()])
-    field = np.full(len(points), np.inf)
+def clearance_field(obstacles: Sequence[Obstacle], xs: np.ndarray, ys: np.ndarray,
+                    reach: float = math.inf) -> np.ndarray:
+    """Signed distance (len(ys), len(xs)) from each grid point to the nearest obstacle.
+
+    Exact where it is below `reach`; elsewhere at least `reach` (inf where no obstacle is
+    within reach of a point's cell window). Each obstacle is measured only on the grid points
+    of its bounding box grown by `reach`: a route search over a world of 50 polygons measured
+    every polygon at every point, 90 ms of its ~200 ms.
+    """
+    field = np.full((len(ys), len(xs)), np.inf)
     for obstacle in obstacles:
-        field = np.minimum(field, obstacle.signed_distance(points))
-    return field.reshape(px.shape)
+        grow = obstacle.bounding_radius + reach
+        cx, cy = obstacle.centroid
+        cols = slice(np.searchsorted(xs, cx - grow), np.searchsorted(xs, cx + grow, side='right'))
+        rows = slice(np.searchsorted(ys, cy - grow), np.searchsorted(ys, cy + grow, side='right'))
+        window = field[rows, cols]
+        if window.size:
+            px, py = np.meshgrid(xs[cols], ys[rows])
+            distance = obstacle.signed_distance(np.column_stack([px.ravel(), py.ravel()]))
+            np.minimum(window, distance.reshape(window.shape), out=window)
+    return field
 
 
 def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence[Obstacle],
@@ -53,7 +66,8 @@ def grid_path(start: Sequence[float], goal: Sequence[float], obstacles: Sequence
     res = params.resolution
     xs = np.arange(x0 + res / 2, x1, res)
     ys = np.arange(y0 + res / 2, y1, res)
-    field = clearance_field(obstacles, xs, ys)
+    # Cost and blocking read the clearance up to preferred_clearance only.
+    field = clearance_field(obstacles, xs, ys, reach=max(params.preferred_clearance, params.inflation))
     closeness = np.clip((params.preferred_clearance - field) /
                         (params.preferred_clearance - params.inflation), 0.0, 1.0)
     cost = 1.0 + params.clearance_weight * closeness ** 2
