@@ -497,8 +497,12 @@ class MpcController:
                 facet_source[s, :len(facets)] = [position.get(f, -1) for f in facets]
         disc = np.array([d for _, _, _, d, _ in ordered]).reshape(-1, len(self.cover.offsets))
         polygons = [poly for _, _, poly, _, _ in ordered]
-        h, m = problem.block.decay_start(problem.block.distances(state, polygons, disc),
-                                         problem.block.reach(state, self._slot_sets(state, A, b[:, 0], polygons)))
+        block = problem.block
+        reach = block.reach_bound(state, A, b[:, 0])
+        near = np.flatnonzero((reach < block.margins).any(axis=1))
+        if len(near):
+            reach[near] = block.reach(state, self._slot_sets(state, A[near], b[near, 0], [polygons[s] for s in near]))
+        h, m = block.decay_start(block.distances(state, polygons, disc), reach)
         fresh = self._plan_age(now) is not None
         if not fresh and p.solver != 'ipopt_default':
             # A cold start where the car is, braking: the reference's poses lie where it is not

@@ -122,6 +122,24 @@ class ObstacleBlock:
         """
         raise NotImplementedError
 
+    def reach_points(self, state: np.ndarray) -> np.ndarray:
+        """Return the points (P, 2) at `state` whose hull `reach` measures from."""
+        raise NotImplementedError
+
+    def reach_bound(self, state: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Return (K, columns) lower bounds of `reach` from the slots' halfspaces A (K, S, 2), b (K, S) alone.
+
+        A slot's set lies inside each of its halfspaces, so the hull of `reach_points` is at
+        least as far from the set as from any one of them (rows of A are unit normals, or zero:
+        no bound). The exact `reach` clips a polygon per slot; it is needed only where this
+        bound is below a margin (`decay_start` reads reach nowhere else).
+        """
+        points = self.reach_points(state)
+        outside = (A @ points.T).min(axis=2) - b
+        outside[~A.any(axis=2)] = 0.0
+        bound = np.maximum(outside.max(axis=1, initial=0.0), 0.0)
+        return np.repeat(bound[:, None], self.columns, axis=1)
+
     def decay_start(self, h: np.ndarray, reach: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Return (h, m) (K, columns): what each distance decays from and the margin it keeps, this step.
 

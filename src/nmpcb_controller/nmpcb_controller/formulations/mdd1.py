@@ -47,10 +47,13 @@ class Block(ObstacleBlock):
         return K * S, [('cbf', ca.vertcat(*cbf), (K, D), 0.0, np.inf),
                        ('dual_norm', ca.vertcat(*norm), K, -np.inf, 1.0)]
 
-    def reach(self, state, sets):
+    def reach_points(self, state):
         # The shared dual bounds the distance of the segment between the centres, not of each
         # centre: beside an obstacle the segment's middle is the nearest point.
-        first, last = self.cover.centres(state)[[0, -1]]
+        return self.cover.centres(state)[[0, -1]]
+
+    def reach(self, state, sets):
+        first, last = self.reach_points(state)
         gaps = [segment_distance(first, last, s) for s in sets]
         return np.repeat(np.array(gaps, dtype=float).reshape(-1, 1), self.columns, axis=1)
 

@@ -56,6 +56,9 @@ class Block(ObstacleBlock):
     def distances(self, state, polygons, disc):
         return self.reach(state, polygons)
 
+    def reach_points(self, state):
+        return self.vehicle.footprint(state[0], state[1], state[3]).vertices
+
     def reach(self, state, sets):
         rect = self.vehicle.footprint(state[0], state[1], state[3])
         return np.array([polygon_distance(rect, s) for s in sets]).reshape(-1, 1)

@@ -48,3 +48,6 @@ class Block(ObstacleBlock):
     def reach(self, state, sets):
         # Its first step decays from the measured state's own distance: never more than it has.
         return np.full((len(sets), self.columns), np.inf)
+
+    def reach_bound(self, state, A, b):
+        return np.full((len(A), self.columns), np.inf)
