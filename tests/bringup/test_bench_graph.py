@@ -32,3 +32,28 @@ def test_sigterm_stops_the_bench_and_its_graph_and_journals_no_interrupted_run(t
     time.sleep(3.0)
     assert processes_tagged(tag) == {}
     assert not journal.exists() or journal.read_text() == ''
+
+
+def _fake_graph(outcome: str):
+    """Stand in for run_scenario: write what a run leaves in its folder and end in `outcome`."""
+    def run_scenario(run):
+        (run.out / 'bag').mkdir(parents=True)
+        (run.out / 'bag' / 'bag_0.mcap').write_bytes(b'bag')
+        (run.out / 'graph.log').write_text('[mpc_controller] the last words\n')
+        return {'outcome': outcome, 'check': {'passed': True, 'failures': []}, 'time_to_goal_s': 20.0}
+    return run_scenario
+
+
+@pytest.mark.parametrize('outcome, kept', [('out_of_bounds', True), ('goal_reached', False)])
+def test_keep_failed_keeps_the_folder_of_a_failed_run_only(tmp_path, monkeypatch, outcome, kept):
+    from nmpcb_evaluation.bench import graph
+    monkeypatch.setattr(graph, 'run_scenario', _fake_graph(outcome))
+    row = graph._run(('neural_dubins', 'mdd1', 'square', 0, 'sim_paper', ()), keep_failed=str(tmp_path / 'failed'))
+    assert row['success'] is not kept
+    if kept:
+        folder = tmp_path / 'failed' / row['kept_in']
+        assert folder.name.startswith('neural_dubins+mdd1_square_0_none_')
+        assert (folder / 'bag' / 'bag_0.mcap').read_bytes() == b'bag'
+        assert 'the last words' in row['log_tail']
+    else:
+        assert row['kept_in'] is None and not (tmp_path / 'failed').exists()

@@ -136,7 +136,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                              ('scale', args.scale), ('pairs', args.pairs),
                                              ('scenarios', args.runs), ('families', args.families),
                                              ('cores', args.cores), ('profile', args.profile),
-                                             ('cluster', args.cluster)) if value}
+                                             ('cluster', args.cluster), ('keep_failed', args.keep_failed))
+             if value}
     unsupported = [name for name in extra if name not in inspect.signature(module.run_bench).parameters]
     if unsupported:
         print(f'nmpcb bench {args.which}: --{unsupported[0]} does not apply to this benchmark', file=sys.stderr)
@@ -276,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help='graph: pin every node to these cores, e.g. 0 or 0,1')
     bench.add_argument('--profile', help="tables, graph: the simulator's perturbations laid over the config "
                                          '(config/profiles/: realistic, harsh; default: none)')
+    bench.add_argument('--keep-failed', metavar='DIR',
+                       help='graph: keep the folder of each run that did not succeed (bag, node logs, check) '
+                            'under DIR, on the machine that ran it')
     bench.add_argument('--cluster', metavar='ADDRESS',
                        help="tables, graph: run the jobs on the Dask cluster whose scheduler is at ADDRESS "
                             '(tcp://host:8786; README: sweeps on a cluster), journalled here')

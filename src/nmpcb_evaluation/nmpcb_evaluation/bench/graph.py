@@ -9,6 +9,8 @@ simulator's watchdog brakes, missed control cycles, scan-to-command latency (fro
 each node's CPU time per control cycle while the car drives, and its peak memory.
 
 `--cores LIST` pins every node of the graph to those cores (an embedded-class CPU budget);
+`--keep-failed DIR` keeps the folder of each run that did not succeed (bag, node logs, check,
+summary) under DIR, on the machine that ran it, to read it afterwards with `nmpcb check`;
 `--profile NAME` gives the simulator a profile's perturbations (config/profiles/); `--cluster
 ADDRESS` runs the jobs on a Dask cluster's workers (bench/jobs.py), one graph per worker
 process at a time, on loopback and on a domain no other graph of that machine holds.
@@ -18,8 +20,10 @@ from __future__ import annotations
 import fcntl
 import itertools
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Iterator, List, Optional, Sequence
 
@@ -40,7 +44,7 @@ FIRST_DOMAIN, DOMAINS = 50, 20
 # The robot's share of the graph: what perception, planner and controller cost together.
 # The end of the nodes' output kept with a failed run [characters].
 LOG_TAIL_CHARS = 3000
-FAILED_RUN_KEYS = ('seed', 'outcome', 'check_failures', 'crashed', 'log_tail')
+FAILED_RUN_KEYS = ('seed', 'outcome', 'check_failures', 'crashed', 'log_tail', 'kept_in')
 STACK = ('scan_to_polygons', 'neural_dubins_planner', 'dubins_planner', 'rda_planner', 'mpc_controller')
 
 
@@ -71,8 +75,16 @@ def own_domain() -> Iterator[int]:
                        'is taken on this machine')
 
 
-def _run(job: tuple) -> dict:
-    """One graph run: (planner, controller, family, seed, config, cores), then the profile where there is one."""
+def _succeeded(summary: dict) -> bool:
+    return (summary.get('outcome') == 'goal_reached' and (summary.get('check') or {}).get('passed', False)
+            and not summary.get('crashed'))
+
+
+def _run(job: tuple, keep_failed: Optional[str] = None) -> dict:
+    """One graph run: (planner, controller, family, seed, config, cores), then the profile where there is one.
+
+    With `keep_failed` (a folder), the run's folder is copied there when the run did not succeed.
+    """
     planner, controller, family, seed, config, cores, *profiled = job
     profile = profiled[0] if profiled else None
     scenario = scenario_of(family, seed, config)
@@ -84,16 +96,22 @@ def _run(job: tuple) -> dict:
                              record_dir=out / 'bag', profile=profile_path(profile) if profile else None)
         summary = run_scenario(GraphRun(choice, scenario, out, domain_id=domain,
                                         cpus=tuple(cores) or None, quiet=True, plots=False))
+        if summary.get('interrupted'):
+            raise KeyboardInterrupt      # a run stopped by a signal is no result: the bench stops
+        success = _succeeded(summary)
         log = out / 'graph.log'
         log_tail = log.read_text(errors='replace')[-LOG_TAIL_CHARS:] if log.exists() else ''
-    if summary.get('interrupted'):
-        raise KeyboardInterrupt      # a run stopped by a signal is no result: the bench stops
+        kept_in = None
+        if keep_failed and not success:
+            # Process and domain tell apart the reruns of one job, and the runs of workers side by side.
+            name = f"{planner}+{controller}_{family}_{seed}_{profile or 'none'}_{os.getpid()}_{domain}"
+            kept = Path(keep_failed) / name
+            shutil.copytree(out, kept, dirs_exist_ok=True)
+            kept_in = str(kept.resolve())
     check = summary.get('check') or {}
     latency = check.get('scan_to_command_ms') or {}
     row = {'planner': planner, 'controller': controller, 'scenario': family, 'seed': seed, 'config': config,
-            'profile': profile, 'cores': list(cores), 'outcome': summary.get('outcome'),
-            'success': summary.get('outcome') == 'goal_reached'
-            and check.get('passed', False) and not summary.get('crashed'),
+            'profile': profile, 'cores': list(cores), 'outcome': summary.get('outcome'), 'success': success,
             'time_to_goal_s': summary.get('time_to_goal_s'), 'min_clearance_m': summary.get('min_clearance_m'),
             'watchdog_stops': _count(summary.get('watchdog_stops')),
             'controller_active_after_s': summary.get('controller_active_after_s'),
@@ -101,9 +119,9 @@ def _run(job: tuple) -> dict:
             'latency_median_ms': latency.get('median'), 'latency_p99_ms': latency.get('p99'),
             'latency_max_ms': latency.get('max'), 'cpu_ms_per_cycle': summary.get('cpu_ms_per_cycle', {}),
             'peak_rss_mb': summary.get('peak_rss_mb', {}), 'crashed': summary.get('crashed', {}),
-            'check_failures': check.get('failures', [])}
+            'check_failures': check.get('failures', []), 'kept_in': kept_in}
     # What the nodes said, where a run failed: the run's folder is gone with the run.
-    row['log_tail'] = '' if row['success'] else log_tail
+    row['log_tail'] = '' if success else log_tail
     return row
 
 
@@ -139,8 +157,11 @@ def summarise(runs: List[dict]) -> dict:
 
 def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Sequence[str]] = None,
               cores: Optional[Sequence[int]] = None, journal: Optional[str] = None, config: str = 'sim_paper',
-              pairs: Optional[List[str]] = None, profile: Optional[str] = None, cluster: Optional[str] = None) -> list:
+              pairs: Optional[List[str]] = None, profile: Optional[str] = None, cluster: Optional[str] = None,
+              keep_failed: Optional[str] = None) -> list:
     """Rows per pair and family, runs one after another (each graph has the machine to itself).
+
+    `keep_failed`: a folder where each failed run's folder is kept (see `_run`).
 
     With `cluster` (a Dask scheduler's address) the runs go to its workers instead, as many at
     once as it has worker processes.
@@ -157,7 +178,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
     cores = tuple(cores or ())
     jobs = [with_profile((planner, controller, kind, seed, config, cores), profile)
             for planner, controller in chosen for kind, seed in cases]
-    runs = run_jobs(jobs, _run, 'bench graph', processes=1, journal=journal, cluster=cluster)
+    worker = partial(_run, keep_failed=keep_failed) if keep_failed else _run
+    runs = run_jobs(jobs, worker, 'bench graph', processes=1, journal=journal, cluster=cluster)
     rows = []
     for planner, controller in chosen:
         for kind in dict.fromkeys(k for k, _ in cases):
