@@ -37,7 +37,7 @@ from nmpcb_bag.definitions import DefinitionNotFound, message_definition
 from nmpcb_bag.qos import INFINITE_NS, RecordedQos
 from nmpcb_bag.reader import UnknownMessageType, message_class
 from nmpcb_bag.writer import BagWriteError, BagWriter, TopicSpec, WriterOptions
-from nmpcb_common.node import Diagnostics, declare_parameters, spin_node
+from nmpcb_common.node import Diagnostics, Intake, declare_parameters, spin_node
 from nmpcb_common.params import param
 
 
@@ -144,9 +144,7 @@ class RecorderNode(Node):
         # Wall-clock timers: with use_sim_time the node clock stands still until /clock
         # arrives, and flushing must not wait for it.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._intake = rclpy.create_node(f'_{self.get_name()}_intake', namespace=self.get_namespace(),
-                                         context=self.context, start_parameter_services=False,
-                                         enable_rosout=False)
+        self._intake = Intake(self)
         self.create_timer(p.drain_period, self.drain, clock=steady)
         self.create_timer(p.discovery_period, self.discover, clock=steady)
         self.create_timer(p.flush_period, self.flush, clock=steady)
@@ -217,8 +215,7 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {topic} ({type_name})')
 
     def _subscribe(self, topic: str, type_name: str, msg_class: type, qos: QoSProfile) -> None:
-        # No executor spins the intake node, so the callback is never called: drain() takes.
-        subscription = self._intake.create_subscription(msg_class, topic, lambda _: None, qos, raw=True)
+        subscription = self._intake.subscribe(msg_class, topic, qos)
         self._recordings[topic] = _Recording(type_name, msg_class, qos, subscription)
 
     def _adapt(self, topic: str, offered: List[RecordedQos]) -> None:
@@ -235,7 +232,7 @@ class RecorderNode(Node):
                    and recording.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
         if not relaxed:
             return
-        self._intake.destroy_subscription(recording.subscription)
+        self._intake.unsubscribe(recording.subscription)
         self._subscribe(topic, recording.type_name, recording.msg_class, wanted)
         self.diagnostics.count('resubscriptions')
         self.get_logger().warning(f'{topic}: a new publisher offers weaker QoS; subscribed again '
@@ -249,11 +246,8 @@ class RecorderNode(Node):
             return
         batch = []
         for topic, recording in self._recordings.items():
-            sub = recording.subscription
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    data, info = taken
-                    batch.append((info['received_timestamp'], info['source_timestamp'], topic, data))
+            for data, info in Intake.take(recording.subscription):
+                batch.append((info['received_timestamp'], info['source_timestamp'], topic, data))
         if not batch:
             return
         batch.sort(key=lambda message: message[0])
@@ -282,7 +276,7 @@ class RecorderNode(Node):
         self.failure = f'recording stopped: {err}'
         self.get_logger().error(f'{self.failure}; the bag is readable up to the last flush')
         for recording in self._recordings.values():
-            self._intake.destroy_subscription(recording.subscription)
+            self._intake.unsubscribe(recording.subscription)
         self._recordings.clear()
         self.writer.abandon()
         self.diagnostics.status(DiagnosticStatus.ERROR, self.failure)
@@ -301,7 +295,7 @@ class RecorderNode(Node):
                            f'the last flush')
 
     def destroy_node(self) -> None:
-        self._intake.destroy_node()
+        self._intake.destroy()
         super().destroy_node()
 
 

@@ -1,10 +1,13 @@
 """What the planner and controller nodes work from: odometry, obstacles and the goal.
 
 They are kept up to date by the nodes' subscriptions, with every unusable message counted.
+Odometry (50 Hz from the sim) is not spun but taken at each step (`take_odometry`): its
+callbacks cost the node more than the step's use of it.
 """
 from __future__ import annotations
 
 import math
+import time
 from typing import Callable, Optional, Tuple
 
 import numpy as np
@@ -16,14 +19,14 @@ from visualization_msgs.msg import MarkerArray
 from nmpcb_common.cdr import decode_odometry
 from nmpcb_common.marker_cdr import decode_obstacles
 from nmpcb_common.msgconv import quaternion_to_yaw
-from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics
+from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics, Intake
 
 
 class PlanningInputs:
     """What the planner and controller nodes work from, kept up to date by their subscriptions.
 
     It holds the latest finite odometry state [x, y, v, theta] of base_link in odom with its
-    receive time, the latest obstacle set (polygons, their stable ids and its stamp), and the goal
+    receive time (once taken), the latest obstacle set (polygons, their stable ids and its stamp), and the goal
     [x, y, theta]. A message that cannot be used changes nothing and is counted on `diagnostics`
     (`odom_rejected`, `odom_malformed`, `obstacles_rejected`, `obstacles_malformed`,
     `goal_rejected`; a goal's reason is logged too).
@@ -44,6 +47,8 @@ class PlanningInputs:
         self.ids: list = []
         self.obstacles_stamp: Optional[Tuple[int, int]] = None     # (sec, nanosec), the scan's
         self.goal: Optional[np.ndarray] = None
+        self._intake: Optional[Intake] = None
+        self._odom = None
 
     def now(self) -> float:
         return self._node.get_clock().now().nanoseconds * 1e-9
@@ -57,14 +62,29 @@ class PlanningInputs:
         """
         self._after_obstacles = on_obstacles
         # Taken as bytes: cdr and marker_cdr read them several times faster than rclpy builds the messages.
-        self._node.create_subscription(Odometry, 'odom', self.on_odom, RELIABLE_QOS, raw=True)
+        self._intake = Intake(self._node)
+        self._odom = self._intake.subscribe(Odometry, 'odom', RELIABLE_QOS)
         self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS, raw=True)
         if goal:
             self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, LATCHED_QOS)
             self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, RELIABLE_QOS)
 
-    def on_odom(self, data: bytes) -> None:
-        """Take a serialized nav_msgs/Odometry; damaged or non-finite ones are counted and dropped."""
+    def take_odometry(self) -> None:
+        """Take the odometry received since the last call, in the order it was received."""
+        if self._odom is None:
+            return
+        taken = Intake.take(self._odom)
+        if taken:
+            # The middleware stamps receipt on the system clock; the node's clock may be sim time.
+            offset = self.now() - time.time_ns() * 1e-9
+            for data, info in taken:
+                self.on_odom(data, info['received_timestamp'] * 1e-9 + offset)
+
+    def on_odom(self, data: bytes, received: Optional[float] = None) -> None:
+        """Take a serialized nav_msgs/Odometry received at `received` (node clock; default now).
+
+        Damaged or non-finite ones are counted and dropped.
+        """
         odom = self._diag.decoded(decode_odometry, data, 'odom_malformed', 'odom')
         if odom is None:
             return
@@ -72,7 +92,7 @@ class PlanningInputs:
         if not np.all(np.isfinite(state)):
             self._diag.count('odom_rejected')
             return
-        now = self.now()
+        now = self.now() if received is None else received
         if self.state is not None and math.isfinite(self._jump_tolerance):
             moved = float(np.hypot(*(state[:2] - self.state[:2])))
             if moved > self._max_speed * max(now - self.state_time, 0.0) + self._jump_tolerance:
@@ -82,6 +102,11 @@ class PlanningInputs:
 
     def odom_age(self) -> float:
         return self.now() - self.state_time
+
+    def destroy(self) -> None:
+        if self._intake is not None:
+            self._intake.destroy()
+            self._intake = self._odom = None
 
     def on_obstacles(self, data: bytes) -> None:
         """Take a serialized obstacle MarkerArray; damaged bytes leave the last set in place."""

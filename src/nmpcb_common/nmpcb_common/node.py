@@ -170,6 +170,46 @@ class Diagnostics:
         self._pub.publish(msg)
 
 
+class Intake:
+    """Subscriptions that no executor spins: `take` returns what one holds when the node needs it.
+
+    A callback per message costs an executor wake-up per message: a 50 Hz topic read by a
+    10 Hz step, or recorded, costs its reader several times what taking the messages in one go
+    does. The subscriptions belong to a hidden node, `_<node>_intake`, of the node's context
+    (the same DDS participant). It takes none of the process's arguments: topics are resolved by
+    the node, with its remappings, once.
+    """
+
+    def __init__(self, node: Node):
+        self._owner = node
+        self.node = rclpy.create_node(f'_{node.get_name()}_intake', namespace=node.get_namespace(),
+                                      context=node.context, use_global_arguments=False,
+                                      start_parameter_services=False, enable_rosout=False)
+
+    def subscribe(self, msg_type: type, topic: str, qos: QoSProfile):
+        # No executor spins the intake node, so the callback is never called: take() takes.
+        return self.node.create_subscription(msg_type, self._owner.resolve_topic_name(topic), lambda _: None, qos,
+                                             raw=True)
+
+    def unsubscribe(self, subscription) -> None:
+        self.node.destroy_subscription(subscription)
+
+    @staticmethod
+    def take(subscription) -> list:
+        """Return (serialized message, message info) of each message the subscription holds, oldest first.
+
+        The info's `received_timestamp` and `source_timestamp` are ns on the system clock.
+        """
+        taken = []
+        with subscription.handle:
+            while (message := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                taken.append(message)
+        return taken
+
+    def destroy(self) -> None:
+        self.node.destroy_node()
+
+
 def _format(value: Any) -> str:
     if isinstance(value, float):
         return f'{value:.6g}'

@@ -158,6 +158,10 @@ class ControllerNode(LifecycleNode):
         self.controller = None
         return TransitionCallbackReturn.SUCCESS
 
+    def destroy_node(self) -> None:
+        self.inputs.destroy()
+        super().destroy_node()
+
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = False
         return TransitionCallbackReturn.SUCCESS
@@ -227,6 +231,7 @@ class ControllerNode(LifecycleNode):
         if not self._enabled:
             self._brake('disabled')
             return
+        self.inputs.take_odometry()
         if self.inputs.state is None or self.inputs.odom_age() > self.p.odom_timeout:
             self._brake('odom_stale')
             return

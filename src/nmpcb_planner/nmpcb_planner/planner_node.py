@@ -101,6 +101,7 @@ class PlannerNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = False
+        self.inputs.take_odometry()
         if self.inputs.state is not None:
             now = self.inputs.now()
             pose = self.inputs.state[[0, 1, 3]]
@@ -115,9 +116,14 @@ class PlannerNode(LifecycleNode):
         self._active = False
         return TransitionCallbackReturn.SUCCESS
 
+    def destroy_node(self) -> None:
+        self.inputs.destroy()
+        super().destroy_node()
+
     # --- the step ---------------------------------------------------------------------------
 
     def _step(self) -> None:
+        self.inputs.take_odometry()
         state, goal = self.inputs.state, self.inputs.goal
         if not self._active or state is None or goal is None:
             return

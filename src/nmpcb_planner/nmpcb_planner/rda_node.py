@@ -61,8 +61,13 @@ class RdaNode(Node):
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.create_timer(1.0 / self.p.plan_rate, self._on_timer)
 
+    def destroy_node(self) -> None:
+        self.inputs.destroy()
+        super().destroy_node()
+
     def _on_timer(self) -> None:
         inputs = self.inputs
+        inputs.take_odometry()
         if inputs.goal is None:
             self.diag.status(DiagnosticStatus.WARN, 'no goal')
             return
