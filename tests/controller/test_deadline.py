@@ -1,7 +1,8 @@
-"""The controller node's step runner: a result within the deadline, else late, then busy until it ends."""
+"""The controller node's step runner (a result in time, else late, then busy until it ends) and its timer."""
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from nmpcb_controller.deadline import BUSY, DONE, LATE, DeadlineRunner
@@ -35,7 +36,6 @@ def test_a_late_step_that_raised_raises_at_the_next_call():
 
 
 def test_the_node_commands_a_stop_with_the_steering_held_in_place_of_a_step_past_its_timeout():
-    import numpy as np
     import rclpy
 
     from nmpcb_common.plan import Plan
@@ -60,6 +60,40 @@ def test_the_node_commands_a_stop_with_the_steering_held_in_place_of_a_step_past
         assert commands[0][0] - started < node.p.step_timeout + 0.05
         assert node.diag.counters['step_late'] == 1 and node.diag.counters['step_busy'] == 1
         release.set()
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_the_timer_steps_only_when_no_obstacle_set_came_for_obstacles_timeout():
+    import rclpy
+
+    from nmpcb_common.node import NodeExecutor
+    from nmpcb_controller.controller_node import ControllerNode
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=47)
+    node = None
+    try:
+        node = ControllerNode(context=context)
+        steps = []          # every step commands: here a stop, with no odometry
+        node._publish = lambda speed, yaw_rate, steer, accel: steps.append(time.monotonic())
+        executor = NodeExecutor(context=context)
+        executor.add_node(node)
+
+        def spin(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+        spin(1.2)
+        # No obstacle sets: the timer steps every obstacles_timeout (0.12 s), inside the driver's 0.2 s.
+        assert 5 <= len(steps) <= 11, np.diff(steps)
+        # Sets at the control rate step the controller and reset the timer: it adds no step.
+        node.create_timer(1.0 / node.p.control_rate, node._on_obstacles)
+        steps.clear()
+        spin(1.2)
+        assert 9 <= len(steps) <= 14, np.diff(steps)
     finally:
         if node is not None:
             node.finish()

@@ -122,10 +122,11 @@ class ControllerNode(LifecycleNode):
                           if AckermannDriveStamped is not None and self.p.publish_drive else None)
         self._period = 1.0 / self.p.control_rate
         self._last_step = -math.inf
-        # Checked several times a period, so a missing or late scan delays a step by at most
-        # 1 / _TIMER_CHECKS_PER_PERIOD of a period.
-        self.create_timer(self._period / _TIMER_CHECKS_PER_PERIOD if self.p.step_on_obstacles else self._period,
-                          self._on_timer)
+        # Stepping on obstacles, the timer is a watchdog that each obstacle-driven step resets: it
+        # fires only when no set came for obstacles_timeout (a poll several times a period cost
+        # the node a wake-up each time).
+        self._timer = self.create_timer(self.p.obstacles_timeout if self.p.step_on_obstacles else self._period,
+                                        self._step)
         self.create_service(SetBool, '~/enable', self._on_enable)
         if self.p.autostart:
             self.trigger_configure()
@@ -215,12 +216,7 @@ class ControllerNode(LifecycleNode):
         # step per half period, so the rate stays the control rate.
         if self.p.step_on_obstacles and self._now() - self._last_step >= self._period / 2:
             self._step()
-
-    def _on_timer(self) -> None:
-        # A timer that stepped after one period would lock onto its own phase, the scans' sets
-        # arriving just after its steps and skipped: the latency of a whole period.
-        if not self.p.step_on_obstacles or self._now() - self._last_step >= self.p.obstacles_timeout:
-            self._step()
+            self._timer.reset()
 
     def _step(self) -> None:
         now = self._now()
@@ -305,10 +301,6 @@ class ControllerNode(LifecycleNode):
         """Let a step in flight end before the node goes (spin_node calls this at shutdown)."""
         self._stepper.close()
 
-
-# Four checks a period: a lost scan delays a step to obstacles_timeout plus at most a quarter
-# period (0.145 s at 10 Hz), inside the driver's 0.2 s watchdog.
-_TIMER_CHECKS_PER_PERIOD = 4
 
 
 def main(args=None) -> None:
