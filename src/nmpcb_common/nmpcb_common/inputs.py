@@ -25,11 +25,11 @@ from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics
 class PlanningInputs:
     """What the planner and controller nodes work from, kept up to date by their subscriptions.
 
-    It holds the latest finite odometry state [x, y, v, theta] of base_link in odom with its
-    receive time (once taken), the latest obstacle set (polygons, their stable ids and its stamp), and the goal
-    [x, y, theta]. A message that cannot be used changes nothing and is counted on `diagnostics`
-    (`odom_rejected`, `odom_malformed`, `obstacles_rejected`, `obstacles_malformed`,
-    `goal_rejected`; a goal's reason is logged too).
+    It holds the latest finite odometry state [x, y, v, theta] of base_link in odom that
+    `take_odometry` took, with its receive time, the latest obstacle set (polygons, their stable
+    ids and its stamp), and the goal [x, y, theta]. A message that cannot be used changes nothing
+    and is counted on `diagnostics` (`odom_rejected`, `odom_malformed`, `obstacles_rejected`,
+    `obstacles_malformed`, `goal_rejected`; a goal's reason is logged too).
     """
 
     def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str, max_speed: float = math.inf,
