@@ -302,7 +302,6 @@ class ControllerNode(LifecycleNode):
         self._stepper.close()
 
 
-
 def main(args=None) -> None:
     spin_node(ControllerNode, args)
 

@@ -178,8 +178,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
     cores = tuple(cores or ())
     jobs = [with_profile((planner, controller, kind, seed, config, cores), profile)
             for planner, controller in chosen for kind, seed in cases]
-    worker = partial(_run, keep_failed=keep_failed) if keep_failed else _run
-    runs = run_jobs(jobs, worker, 'bench graph', processes=1, journal=journal, cluster=cluster)
+    runs = run_jobs(jobs, partial(_run, keep_failed=keep_failed), 'bench graph', processes=1, journal=journal,
+                    cluster=cluster)
     rows = []
     for planner, controller in chosen:
         for kind in dict.fromkeys(k for k, _ in cases):
