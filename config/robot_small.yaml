@@ -15,9 +15,8 @@ ackermann_sim:
   ros__parameters:
     scenario: default_small       # embedded scenario name or a scenario YAML path
     seed: 0                       # seed of the LiDAR noise and dropouts
-    odom_rate: 50.0               # Hz, odom, and the physics catching up with the wall clock
+    odom_rate: 50.0               # Hz, odom and imu/data, and the physics catching up with the wall clock
     catch_up_step: 0.1            # s, most physics time one odom tick advances (after a stall of the sim)
-    imu_rate: 50.0                # Hz, publishing of imu/data
     publish_clock: false          # publish /clock from the simulator's time
     clock_rate: 100.0             # Hz, /clock, when published
     publish_ground_truth_obstacles: false   # publish the scenario's obstacles on `obstacles` (in place of perception)
@@ -73,6 +72,8 @@ scan_to_polygons:
     fixed_sensor: false                         # ignore odometry: base_link stays at the odom origin (fixed sensor, bag without odometry)
     odom_buffer_duration: 2.0                   # s of odometry kept to interpolate the pose at a scan stamp
     max_pose_extrapolation: 0.05                # s a scan may be newer than the newest odometry (pose extrapolated); newer scans wait
+    odom_queue_depth: 100                       # odometry messages held for the next scan (taken at each scan): at least the odometry rate times the longest time between scans
+    odom_wait_period: 0.01                      # s, a scan newer than that looks again this often for the odometry that covers it, until the next scan
     range_noise: 0.06                           # m, width of the band the returns of a flat surface fall in: polygons are this thick and every return lies within it of its polygon
     breakpoint_distance: 0.1                    # m, gap between neighbouring returns that always separates objects, at range 0
     breakpoint_min_incidence: 0.174532925199    # rad, shallowest beam-to-surface angle at which a surface stays one object; the gap threshold grows with range from it

@@ -204,3 +204,31 @@ def test_a_walker_has_its_velocity_on_obstacles_tracks_stamped_like_its_obstacle
         assert not decoded.moving[~mine].any(), 'the wall stands still'
         walker_rows += 1
     assert walker_rows >= 15
+
+
+def test_a_scan_newer_than_the_odometry_waits_for_the_odometry_that_covers_it(graph, sick):
+    scan_pub, odom_pub, markers, _ = connect(graph)
+    scan, odom = sick.scans[0], sick.odom[0]
+    deadline = time.monotonic() + 15.0
+    while not markers:          # the first messages may beat discovery
+        assert time.monotonic() < deadline, 'no obstacle set for the first scan'
+        odom_pub.publish(odom_msg(*odom))
+        time.sleep(0.05)
+        scan_pub.publish(scan_msg(scan))
+        time.sleep(0.2)
+
+    # Far beyond max_pose_extrapolation (0.05 s) of the newest odometry: no pose yet.
+    stamp = scan.stamp + 1.0
+    odom_pub.publish(odom_msg(scan.stamp + 0.5, *odom[1:]))
+    time.sleep(0.05)
+    scan_pub.publish(scan_msg(scan, stamp=stamp))
+
+    def answered():
+        return any(math.isclose(stamp_to_seconds(m.markers[0].header.stamp), stamp, abs_tol=1e-6) for _, m in markers)
+    time.sleep(0.3)
+    assert not answered(), 'the scan had no pose, yet it was answered'
+    odom_pub.publish(odom_msg(stamp + 0.02, *odom[1:]))
+    wait_until(answered, 2.0, 'the set of the scan, once its odometry came')
+    values = diagnostic_values(graph.wait_for('diagnostics', DiagnosticArray,
+                                              lambda m: 'scans_processed' in diagnostic_values(m)))
+    assert values.get('scans_superseded_waiting_for_odom', '0') == '0'

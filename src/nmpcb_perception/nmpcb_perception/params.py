@@ -25,6 +25,10 @@ class PerceptionParams:
     max_pose_extrapolation: float = param(0.05, 's',
                                           'how much newer than the newest odometry a scan may be (its pose '
                                           'extrapolated); newer scans wait')
+    odom_queue_depth: int = param(100, '', 'odometry messages held for the next scan (they are taken at each scan): '
+                                  'at least the odometry rate times the longest time between two scans')
+    odom_wait_period: float = param(0.01, 's', 'a scan newer than the newest odometry (beyond max_pose_extrapolation) '
+                                    'looks again this often for the odometry that covers it, until the next scan')
 
     # Sensor model.
     range_noise: float = param(0.05, 'm',
@@ -60,7 +64,7 @@ class PerceptionParams:
 
     def __post_init__(self):
         positive = ('range_noise', 'breakpoint_distance', 'breakpoint_min_incidence',
-                    'odom_buffer_duration', 'reobserve_distance', 'marker_line_width')
+                    'odom_buffer_duration', 'odom_wait_period', 'reobserve_distance', 'marker_line_width')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')
@@ -73,6 +77,8 @@ class PerceptionParams:
             raise ValueError('min_remembered_returns must be >= 1')
         if self.breakpoint_max_skipped_beams < 0:
             raise ValueError('breakpoint_max_skipped_beams must be >= 0')
+        if self.odom_queue_depth < 1:
+            raise ValueError(f'odom_queue_depth must be >= 1, got {self.odom_queue_depth}')
         if self.max_polygons < 0:
             raise ValueError(f'max_polygons must be >= 0, got {self.max_polygons}')
         if not all(math.isfinite(v) for v in (self.mount_x, self.mount_y, self.mount_yaw)):

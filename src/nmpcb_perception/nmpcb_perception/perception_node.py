@@ -1,6 +1,6 @@
 """scan_to_polygons: LaserScan + Odometry in, convex obstacle polygons in odom out.
 
-Subscribes `scan` (SensorData) and `odom` (reliable); publishes `obstacles` (MarkerArray: a
+Subscribes `scan` (SensorData) and `odom` (reliable, taken at each scan); publishes `obstacles` (MarkerArray: a
 DELETEALL, then one closed LINE_STRIP per polygon, stamped with the scan), right after it
 `obstacles/tracks` (PointCloud2: the velocity of each tracked obstacle id, the same stamp;
 not with `tracking.enabled` false), `obstacles/polygons` (one PolygonInstanceStamped per
@@ -28,6 +28,7 @@ from nmpcb_common.node import (
     RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
+    Intake,
     declare_parameters,
     spin_node,
 )
@@ -54,11 +55,27 @@ class PerceptionNode(Node):
                            reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
         self._polygons = self.create_publisher(PolygonInstanceStamped, 'obstacles/polygons', burst)
         self.create_subscription(LaserScan, 'scan', self._on_scan, SENSOR_QOS)
+        # The odometry (50 Hz) is taken at each scan, as bytes: no wake-up per message, and cdr
+        # reads them several times faster than rclpy builds them.
+        self._intake = self._odom = None
         if not self.params.fixed_sensor:
-            # Taken as bytes, 50 times a second: cdr reads them several times faster than rclpy builds them.
-            self.create_subscription(Odometry, 'odom', self._on_odom, RELIABLE_QOS, raw=True)
+            self._intake = Intake(self)
+            self._odom = self._intake.subscribe(Odometry, 'odom', QoSProfile(
+                depth=self.params.odom_queue_depth, reliability=RELIABLE_QOS.reliability))
         # A scan stamped after the newest odometry waits for the odometry that covers it.
         self._waiting: Optional[LaserScan] = None
+        self._wait_timer = self.create_timer(self.params.odom_wait_period, self._retry_waiting)
+        self._wait_timer.cancel()
+
+    def destroy_node(self) -> None:
+        if self._intake is not None:
+            self._intake.destroy()
+        super().destroy_node()
+
+    def _take_odometry(self) -> None:
+        if self._odom is not None:
+            for data, _ in Intake.take(self._odom):
+                self._on_odom(data)
 
     def _on_odom(self, data: bytes) -> None:
         self.diagnostics.count('odom_received')
@@ -71,9 +88,6 @@ class PerceptionNode(Node):
         problem = self.core.add_odometry(odom.stamp, odom.x, odom.y, odom.yaw)
         if problem is not None:
             self.diagnostics.count(f'odom_rejected_{problem}')
-        if self._waiting is not None:
-            waiting, self._waiting = self._waiting, None
-            self._process(waiting)
 
     def _on_scan(self, msg: LaserScan) -> None:
         self.diagnostics.count('scans_received')
@@ -81,7 +95,16 @@ class PerceptionNode(Node):
             self.diagnostics.count('scans_superseded_waiting_for_odom')
             self.diagnostics.status(DiagnosticStatus.WARN, 'scans are newer than the odometry')
             self._waiting = None
+            self._wait_timer.cancel()
+        self._take_odometry()
         self._process(msg)
+
+    def _retry_waiting(self) -> None:
+        self._take_odometry()
+        waiting, self._waiting = self._waiting, None
+        self._wait_timer.cancel()
+        if waiting is not None:
+            self._process(waiting)
 
     def _process(self, msg: LaserScan) -> None:
         start = time.perf_counter()
@@ -89,6 +112,7 @@ class PerceptionNode(Node):
         elapsed_ms = (time.perf_counter() - start) * 1e3
         if result.rejected == NEWER_THAN_ODOMETRY:
             self._waiting = msg
+            self._wait_timer.reset()
             return
         if result.rejected is not None:
             self.diagnostics.count(f'rejected_{result.rejected}')

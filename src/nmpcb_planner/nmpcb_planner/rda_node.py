@@ -67,7 +67,7 @@ class RdaNode(Node):
 
     def _on_timer(self) -> None:
         inputs = self.inputs
-        inputs.take_odometry()
+        inputs.take()
         if inputs.goal is None:
             self.diag.status(DiagnosticStatus.WARN, 'no goal')
             return
