@@ -34,6 +34,9 @@ def test_demo_drives_the_default_scenario_to_the_goal_and_checks_its_bag(tmp_pat
     assert (out / 'bag' / 'metadata.yaml').is_file()
     assert all(mb and mb > 10 for mb in summary['peak_rss_mb'].values())
     assert summary['controller_active_after_s'] >= GRAPH_SETTLE_S
+    # The planner after the controller: its watch for progress starts once the car can move.
+    active = summary['active_after_s']
+    assert active['mpc_controller'] <= active['neural_dubins_planner'] < active['mpc_controller'] + 5.0
     assert first_moving_command_after_activation(out / 'bag')
 
 

@@ -24,7 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from nmpcb_bringup.graph import CONTROLLER, SIM, GraphChoice, NotInstalled, build_graph
+from nmpcb_bringup.graph import CONTROLLER, MANAGED, SIM, GraphChoice, NotInstalled, build_graph
 from nmpcb_bringup.launcher import ProcessGroup, crashed, ros_environment
 from nmpcb_bringup.procstat import cpu_seconds, peak_rss_mb
 from nmpcb_common.config import config_path, profile_path
@@ -40,7 +40,7 @@ CONTROL_PERIOD_S = 0.1
 MOVING_SPEED = 0.05
 # How long to wait after the end state for the simulator's last diagnostics [s].
 FINAL_DIAGNOSTICS_S = 2.0
-# The controller is activated (the car may move) once every node is up and no node has joined
+# The controller and planner are activated (the car may move) once every node is up and no node has joined
 # or left for this long [s]. Fast DDS, ROS's default middleware, holds a process's sends for up
 # to its shared-memory port check (1 s) when it first reaches another process that way: measured,
 # 0.2-0.8 s without a single command in half the runs, 2-4 s after start-up (docs/benchmarks.md).
@@ -124,20 +124,24 @@ class StatusMonitor:
         self.thread.join(timeout=2.0)
 
 
-class ControllerActivation:
-    """The lifecycle manager's part for the controller: configure it at once, activate it once the graph settled.
+class Activation:
+    """The lifecycle manager's part: configure the managed nodes at once, activate them once the graph settled.
 
-    Until then it commands a stop every period (it is inactive).
+    The controller first, then the planner: the planner's watch for progress towards the goal
+    runs from its activation, and a controller still building its solver (the first run after an
+    install: 20 s and more) would make a car that never moved look stuck. Until then the
+    controller commands a stop every period (it is inactive).
     """
 
-    def __init__(self, monitor: StatusMonitor, controller: str, nodes: Sequence[str]):
+    def __init__(self, monitor: StatusMonitor, managed: Sequence[str], nodes: Sequence[str]):
         self.monitor = monitor
         self.nodes = list(nodes)
-        self.client = monitor.node.create_client(ChangeState, f'{controller}/change_state')
-        self.transitions = [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE]
+        self.clients = {name: monitor.node.create_client(ChangeState, f'{name}/change_state') for name in managed}
+        self.transitions = [(name, Transition.TRANSITION_CONFIGURE) for name in managed] + \
+                           [(name, Transition.TRANSITION_ACTIVATE) for name in managed]
         self.pending = None
         self.started = time.monotonic()
-        self.active_after_s: Optional[float] = None
+        self.active_after_s: Dict[str, float] = {}      # each node's, once active
         self.failed = ''
 
     def poll(self) -> None:
@@ -146,23 +150,26 @@ class ControllerActivation:
                 return
             response = self.pending.result()
             self.pending = None
+            name, transition = self.transitions[0]
             if response is None or not response.success:
-                step = 'configure' if self.transitions[0] == Transition.TRANSITION_CONFIGURE else 'activate'
-                self.failed = f'the controller refused to {step} (its log says why); the car stays stopped'
+                step = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
+                self.failed = f'{name} refused to {step} (its log says why); the car stays stopped'
                 print(f'nmpcb: {self.failed}', file=sys.stderr)
                 self.transitions.clear()
                 return
             self.transitions.pop(0)
-            if not self.transitions:
-                self.active_after_s = time.monotonic() - self.started
-        if not self.transitions or not self.client.service_is_ready():
+            if transition == Transition.TRANSITION_ACTIVATE:
+                self.active_after_s[name] = time.monotonic() - self.started
+        if not self.transitions:
             return
-        if self.transitions[0] == Transition.TRANSITION_ACTIVATE and not self.monitor.settled(self.nodes,
-                                                                                              GRAPH_SETTLE_S):
+        name, transition = self.transitions[0]
+        if not self.clients[name].service_is_ready():
+            return
+        if transition == Transition.TRANSITION_ACTIVATE and not self.monitor.settled(self.nodes, GRAPH_SETTLE_S):
             return
         request = ChangeState.Request()
-        request.transition.id = self.transitions[0]
-        self.pending = self.client.call_async(request)
+        request.transition.id = transition
+        self.pending = self.clients[name].call_async(request)
 
 
 def _prepare_scenario(spec: str, seed: int, out: Path) -> tuple:
@@ -221,10 +228,11 @@ def run_scenario(run: GraphRun) -> dict:
             run.scenario.dump(Path(scenario_ref))
         choice.sim_parameters = {**(choice.sim_parameters or {}), 'scenario': scenario_ref}
     specs = build_graph(choice, with_sim)
+    managed = [name for name in MANAGED if name in {s.name for s in specs}]
     for spec in specs:
         spec.cpus = run.cpus
-        if spec.name == CONTROLLER:
-            spec.parameters['autostart'] = False      # ControllerActivation brings it up
+        if spec.name in managed:
+            spec.parameters['autostart'] = False      # Activation brings it up
     env = ros_environment(domain_id=run.domain_id)
     if not run.quiet:
         print(f'nmpcb: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} '
@@ -233,7 +241,7 @@ def run_scenario(run: GraphRun) -> dict:
     summary: dict = {'config': str(choice.config), 'profile': str(choice.profile) if choice.profile else None,
                      'nodes': [s.name for s in specs], 'output': str(out)}
     monitor = StatusMonitor(int(env['ROS_DOMAIN_ID']))
-    activation = ControllerActivation(monitor, CONTROLLER, [s.name for s in specs])
+    activation = Activation(monitor, managed, [s.name for s in specs])
     interrupted = False
     # (wall time, each node's CPU seconds) when the car first moved.
     driving: Optional[Tuple[float, Dict[str, Optional[float]]]] = None
@@ -270,9 +278,10 @@ def run_scenario(run: GraphRun) -> dict:
         exit_codes = group.stop()
     if run.quiet:
         output.close()
-    summary['controller_active_after_s'] = activation.active_after_s
+    summary['controller_active_after_s'] = activation.active_after_s.get(CONTROLLER)
+    summary['active_after_s'] = activation.active_after_s
     if activation.failed:
-        summary['controller_activation_failed'] = activation.failed
+        summary['activation_failed'] = activation.failed
     if with_sim:
         summary['outcome'] = monitor.status
         summary['time_to_goal_s'] = monitor.sim_number('run_time_s') if monitor.status == 'goal_reached' else None
