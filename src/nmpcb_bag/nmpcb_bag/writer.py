@@ -254,11 +254,12 @@ class BagWriter:
 
         A crash then leaves either the previous or the new one, never half of one. `as_json`
         writes it in JSON, which is YAML too (flow style): the recording's periodic rewrite,
-        where PyYAML's representer took ~4 ms for 16 topics and JSON takes a fraction of it.
+        where PyYAML's representer took ~4 ms for 16 topics and JSON takes a fraction of it
+        (on one line: json's C encoder writes no indentation).
         The final file is block-style YAML, as rosbag2 writes it.
         """
         information = {'rosbag2_bagfile_information': self.bag_metadata()}
-        text = json.dumps(information, indent=1) + '\n' if as_json else yaml.dump(
+        text = json.dumps(information) + '\n' if as_json else yaml.dump(
             information, Dumper=_YAML_DUMPER, sort_keys=False, default_flow_style=False)
         target = self.folder / 'metadata.yaml'
         temporary = self.folder / '.metadata.yaml.tmp'
