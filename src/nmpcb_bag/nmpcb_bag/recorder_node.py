@@ -121,6 +121,7 @@ class _Recording:
     msg_class: type
     qos: QoSProfile
     subscription: object
+    publishers: int             # how many the topic had when last looked at
 
 
 class RecorderNode(Node):
@@ -171,11 +172,18 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self._ignored or not self._wanted(topic):
                 continue
+            recording = self._recordings.get(topic)
+            # Only a publisher that joined can need a new subscription: the QoS of each is looked
+            # at when their number changed (a look at all of them, every second, was a tenth of
+            # the recorder's time).
+            if recording is not None and self.count_publishers(topic) == recording.publishers:
+                continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
                 continue
             offered = [recorded_qos(info.qos_profile) for info in publishers]
-            if topic in self._recordings:
+            if recording is not None:
+                recording.publishers = len(publishers)
                 self._adapt(topic, offered)
                 continue
             try:
@@ -210,13 +218,13 @@ class RecorderNode(Node):
             definition, encoding = '', ''
         self.writer.add_topic(TopicSpec(topic, type_name, definition, tuple(offered), type_hash,
                                         definition_encoding=encoding))
-        self._subscribe(topic, type_name, msg_class, request_qos(offered,
-                                                                 self.params.subscription_depth))
+        self._subscribe(topic, type_name, msg_class, request_qos(offered, self.params.subscription_depth),
+                        len(offered))
         self.get_logger().info(f'recording {topic} ({type_name})')
 
-    def _subscribe(self, topic: str, type_name: str, msg_class: type, qos: QoSProfile) -> None:
+    def _subscribe(self, topic: str, type_name: str, msg_class: type, qos: QoSProfile, publishers: int) -> None:
         subscription = self._intake.subscribe(msg_class, topic, qos)
-        self._recordings[topic] = _Recording(type_name, msg_class, qos, subscription)
+        self._recordings[topic] = _Recording(type_name, msg_class, qos, subscription, publishers)
 
     def _adapt(self, topic: str, offered: List[RecordedQos]) -> None:
         """Subscribe again, relaxed, when a publisher that joined later may not match.
@@ -233,7 +241,7 @@ class RecorderNode(Node):
         if not relaxed:
             return
         self._intake.unsubscribe(recording.subscription)
-        self._subscribe(topic, recording.type_name, recording.msg_class, wanted)
+        self._subscribe(topic, recording.type_name, recording.msg_class, wanted, len(offered))
         self.diagnostics.count('resubscriptions')
         self.get_logger().warning(f'{topic}: a new publisher offers weaker QoS; subscribed again '
                                   f'as {wanted.reliability.short_key}/'
