@@ -15,8 +15,9 @@ ackermann_sim:
   ros__parameters:
     scenario: default_small       # embedded scenario name or a scenario YAML path
     seed: 0                       # seed of the LiDAR noise and dropouts
-    odom_rate: 50.0               # Hz, odom and imu/data, and the physics catching up with the wall clock
+    odom_rate: 50.0               # Hz, odom, and the physics catching up with the wall clock
     catch_up_step: 0.1            # s, most physics time one odom tick advances (after a stall of the sim)
+    imu_rate: 50.0                # Hz, publishing of imu/data
     publish_clock: false          # publish /clock from the simulator's time
     clock_rate: 100.0             # Hz, /clock, when published
     publish_ground_truth_obstacles: false   # publish the scenario's obstacles on `obstacles` (in place of perception)

@@ -15,8 +15,9 @@ ackermann_sim:
   ros__parameters:
     scenario: default             # embedded scenario name or a scenario YAML path
     seed: 0                       # seed of LiDAR noise and dropouts
-    odom_rate: 50.0               # Hz, odom, imu/data and physics catch-up
+    odom_rate: 50.0               # Hz, odom and physics catch-up
     catch_up_step: 0.1            # s, most physics time one odom tick advances (after a stall of the sim)
+    imu_rate: 50.0                # Hz
     publish_clock: false          # publish /clock from the sim's time
     clock_rate: 100.0             # Hz
     publish_ground_truth_obstacles: false   # publish the scenario's obstacles on `obstacles`

@@ -32,7 +32,7 @@ def _odom(x: float) -> Odometry:
 def _take_until(inputs: PlanningInputs, x: float, timeout: float = 5.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        inputs.take()
+        inputs.take_odometry()
         if inputs.state is not None and inputs.state[0] == x:
             return
         time.sleep(0.01)

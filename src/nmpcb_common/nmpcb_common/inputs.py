@@ -1,8 +1,8 @@
 """What the planner and controller nodes work from: odometry, obstacles and the goal.
 
 They are kept up to date by the nodes' subscriptions, with every unusable message counted.
-Odometry (50 Hz from the sim), and the obstacles of a node that does not step on them, are not
-spun but taken at each step (`take`): a callback per message costs the node a wake-up each.
+Odometry (50 Hz from the sim) is not spun but taken at each step (`take_odometry`): its
+callbacks cost the node more than the step's use of it.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class PlanningInputs:
     """What the planner and controller nodes work from, kept up to date by their subscriptions.
 
     It holds the latest finite odometry state [x, y, v, theta] of base_link in odom that
-    `take` took, with its receive time, the latest obstacle set (polygons, their stable
+    `take_odometry` took, with its receive time, the latest obstacle set (polygons, their stable
     ids and its stamp), and the goal [x, y, theta]. A message that cannot be used changes nothing
     and is counted on `diagnostics` (`odom_rejected`, `odom_malformed`, `obstacles_rejected`,
     `obstacles_malformed`, `goal_rejected`; a goal's reason is logged too).
@@ -47,8 +47,8 @@ class PlanningInputs:
         self.ids: list = []
         self.obstacles_stamp: Optional[Tuple[int, int]] = None     # (sec, nanosec), the scan's
         self.goal: Optional[np.ndarray] = None
-        self.intake: Optional[Intake] = None
-        self._odom = self._obstacles = None
+        self._intake: Optional[Intake] = None
+        self._odom = None
 
     def now(self) -> float:
         return self._node.get_clock().now().nanoseconds * 1e-9
@@ -58,31 +58,21 @@ class PlanningInputs:
 
         goal_pose is subscribed transient-local, to get a latched goal such as the sim's, and
         volatile, since a transient-local reader does not match a volatile writer such as RViz's
-        goal tool. `on_obstacles` runs after each new obstacle set; without it, the newest set is
-        taken at each step.
+        goal tool. `on_obstacles` runs after each new obstacle set.
         """
         self._after_obstacles = on_obstacles
         # Taken as bytes: cdr and marker_cdr read them several times faster than rclpy builds the messages.
-        self.intake = Intake(self._node)
-        self._odom = self.intake.subscribe(Odometry, 'odom', RELIABLE_QOS)
-        if on_obstacles is None:
-            self._obstacles = self.intake.subscribe(MarkerArray, 'obstacles', LATEST_QOS)
-        else:
-            self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS, raw=True)
+        self._intake = Intake(self._node)
+        self._odom = self._intake.subscribe(Odometry, 'odom', RELIABLE_QOS)
+        self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS, raw=True)
         if goal:
             self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, LATCHED_QOS)
             self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, RELIABLE_QOS)
 
-    def take(self) -> None:
-        """Take the odometry received since the last call, in the order it was received, and the newest obstacles.
-
-        (The obstacles only where they are not stepped on.)
-        """
+    def take_odometry(self) -> None:
+        """Take the odometry received since the last call, in the order it was received."""
         if self._odom is None:
             return
-        if self._obstacles is not None:
-            for data, _ in Intake.take(self._obstacles):
-                self.on_obstacles(data)
         taken = Intake.take(self._odom)
         if taken:
             # The middleware stamps receipt on the system clock; the node's clock may be sim time.
@@ -114,9 +104,9 @@ class PlanningInputs:
         return self.now() - self.state_time
 
     def destroy(self) -> None:
-        if self.intake is not None:
-            self.intake.destroy()
-            self.intake = self._odom = self._obstacles = None
+        if self._intake is not None:
+            self._intake.destroy()
+            self._intake = self._odom = None
 
     def on_obstacles(self, data: bytes) -> None:
         """Take a serialized obstacle MarkerArray; damaged bytes leave the last set in place."""

@@ -28,7 +28,6 @@ from nmpcb_common.node import (
     LATEST_QOS,
     RELIABLE_QOS,
     Diagnostics,
-    Intake,
     declare_parameters,
     spin_node,
 )
@@ -110,13 +109,12 @@ class ControllerNode(LifecycleNode):
 
         self._plan = None
         self._tracks: Optional[ObstacleTracks] = None
+        if self.mpc_params.predict_obstacles:
+            # Subscribed before the obstacles: when both wait, the executor takes the tracks first.
+            self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
         self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
         self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles)
-        # The newest plan and tracks are taken at each step, with no wake-up of their own; the
-        # tracks of a scan are published before its obstacles, so a step on the obstacles finds them.
-        self._plan_sub = self.inputs.intake.subscribe(Path, 'plan', LATEST_QOS)
-        self._tracks_sub = (self.inputs.intake.subscribe(PointCloud2, 'obstacles/tracks', LATEST_QOS)
-                            if self.mpc_params.predict_obstacles else None)
+        self.create_subscription(Path, 'plan', self._on_plan, LATEST_QOS, raw=True)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', LATEST_QOS)
         self.local_plan_pub = self.create_publisher(Path, 'local_plan', RELIABLE_QOS)
@@ -183,13 +181,6 @@ class ControllerNode(LifecycleNode):
     def _now(self) -> float:
         return self.inputs.now()
 
-    def _take_plan_and_tracks(self) -> None:
-        for data, _ in Intake.take(self._plan_sub):
-            self._on_plan(data)
-        if self._tracks_sub is not None:
-            for data, _ in Intake.take(self._tracks_sub):
-                self._on_tracks(data)
-
     def _on_plan(self, data: bytes) -> None:
         path = self.diag.decoded(decode_path, data, 'plan_malformed', 'plan')
         if path is None:
@@ -236,8 +227,7 @@ class ControllerNode(LifecycleNode):
         if not self._enabled:
             self._brake('disabled')
             return
-        self.inputs.take()
-        self._take_plan_and_tracks()
+        self.inputs.take_odometry()
         if self.inputs.state is None or self.inputs.odom_age() > self.p.odom_timeout:
             self._brake('odom_stale')
             return

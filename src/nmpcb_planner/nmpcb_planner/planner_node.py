@@ -101,7 +101,7 @@ class PlannerNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._active = False
-        self.inputs.take()
+        self.inputs.take_odometry()
         if self.inputs.state is not None:
             now = self.inputs.now()
             pose = self.inputs.state[[0, 1, 3]]
@@ -123,7 +123,7 @@ class PlannerNode(LifecycleNode):
     # --- the step ---------------------------------------------------------------------------
 
     def _step(self) -> None:
-        self.inputs.take()
+        self.inputs.take_odometry()
         state, goal = self.inputs.state, self.inputs.goal
         if not self._active or state is None or goal is None:
             return

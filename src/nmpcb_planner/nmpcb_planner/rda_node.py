@@ -67,7 +67,7 @@ class RdaNode(Node):
 
     def _on_timer(self) -> None:
         inputs = self.inputs
-        inputs.take()
+        inputs.take_odometry()
         if inputs.goal is None:
             self.diag.status(DiagnosticStatus.WARN, 'no goal')
             return

@@ -14,7 +14,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, LaserScan
 from std_msgs.msg import String
@@ -34,7 +33,6 @@ from nmpcb_common.node import (
     RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
-    Intake,
     declare_parameters,
     spin_node,
 )
@@ -57,11 +55,12 @@ except ImportError:
 class SimNodeParams:
     scenario: str = param('default', '', 'embedded scenario name or a scenario YAML path')
     seed: int = param(0, '', 'seed of the LiDAR noise, dropouts, mixed pixels and stamp jitter')
-    odom_rate: float = param(50.0, 'Hz', 'odom and imu/data, and the physics catching up with the wall clock')
+    odom_rate: float = param(50.0, 'Hz', 'odom, and the physics catching up with the wall clock')
     catch_up_step: float = param(0.1, 's', 'most physics time one odom tick advances: a simulator that was not '
                                  'scheduled for a while catches up over several ticks, taking the commands '
                                  'delivered meanwhile at the moments they were sent (keep it under the watchdog\'s '
                                  'command_timeout)')
+    imu_rate: float = param(50.0, 'Hz', 'publishing of imu/data')
     publish_clock: bool = param(False, '', "publish /clock from the simulator's time")
     clock_rate: float = param(100.0, 'Hz', '/clock, when published')
     publish_ground_truth_obstacles: bool = param(False, '', "publish the scenario's obstacles on `obstacles` "
@@ -103,14 +102,13 @@ class AckermannSim(Node):
         self.scan_pub = self.create_publisher(LaserScan, 'scan', SENSOR_QOS)
         self.imu_pub = self.create_publisher(Imu, 'imu/data', SENSOR_QOS)
         self.status_pub = self.create_publisher(String, 'sim/status', LATCHED_QOS)
-        self._cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
-        # Every command delivered is kept (not only the latest) and taken by physics, each at
-        # the moment it was sent: no wake-up of its own, and a simulator that was not scheduled
-        # for a while still applies each command when it was meant.
-        self._intake = Intake(self)
-        self._cmd_sub = self._intake.subscribe(self._cmd_type, 'cmd_vel', RELIABLE_QOS)
+        cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
+        # Every command delivered is kept (not only the latest), so that a simulator that was
+        # not scheduled for a while still applies each at the moment it was sent.
+        self._cmd_sub = self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, RELIABLE_QOS)
         self.create_timer(1.0 / self.p.odom_rate, self._on_physics)
         self.create_timer(1.0 / lidar_params.rate, self._on_scan)
+        self.create_timer(1.0 / self.p.imu_rate, self._on_imu)
         self.create_timer(1.0 / self.p.status_rate, self._publish_status)
         if self.p.publish_clock:
             self.clock_pub = self.create_publisher(Clock, 'clock', 1)
@@ -203,14 +201,15 @@ class AckermannSim(Node):
         step: after a stall of this process, the commands sent meanwhile may still be on their
         way.
         """
-        for data, _ in Intake.take(self._cmd_sub):
-            self._on_cmd_vel(deserialize_message(data, self._cmd_type))
+        sub = self._cmd_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._on_cmd_vel(taken[0])
         self._advance_to(min(self._wall_now(), self._wall_start + self.sim.time + self.p.catch_up_step))
 
     def _on_physics(self) -> None:
         self._catch_up()
         self._publish_odom()
-        self._publish_imu()
         if self.sim.outcome != self._last_outcome:
             self._publish_status()
 
@@ -239,7 +238,7 @@ class AckermannSim(Node):
         self.scan_pub.publish(scan_to_msg(scan, 1.0 / self.lidar.params.rate))
         self._publish_moving_truth()
 
-    def _publish_imu(self) -> None:
+    def _on_imu(self) -> None:
         # One gyro: the IMU's yaw rate and heading are the ones the odometry integrates (its
         # bias included), as on a car whose odometry fuses the IMU's gyro.
         v, theta = self.sim.state[2], self.sim.odometry[3]
@@ -317,10 +316,6 @@ class AckermannSim(Node):
         level = DiagnosticStatus.ERROR if failed \
             else DiagnosticStatus.WARN if self.sim.braking and outcome is Outcome.RUNNING else DiagnosticStatus.OK
         self.diag.status(level, outcome.value + (' (watchdog braking)' if self.sim.braking else ''))
-
-    def destroy_node(self) -> None:
-        self._intake.destroy()
-        super().destroy_node()
 
     def _setup_tf(self, lidar: LidarParams) -> None:
         self.tf_pub = self.create_publisher(TFMessage, 'tf', RELIABLE_QOS)
