@@ -57,3 +57,15 @@ def test_keep_failed_keeps_the_folder_of_a_failed_run_only(tmp_path, monkeypatch
         assert 'the last words' in row['log_tail']
     else:
         assert row['kept_in'] is None and not (tmp_path / 'failed').exists()
+
+
+def test_the_summary_takes_the_least_clearance_to_walkers_from_the_runs_that_had_them():
+    from nmpcb_evaluation.bench import graph
+    base = {'success': True, 'outcome': 'goal_reached', 'time_to_goal_s': 20.0, 'min_clearance_m': 0.4,
+            'watchdog_stops': 0, 'missed_cycles': 0, 'latency_median_ms': 10.0, 'latency_p99_ms': 20.0,
+            'latency_max_ms': 30.0, 'cpu_ms_per_cycle': {}, 'peak_rss_mb': {}}
+    runs = [{**base, 'moving_min_clearance_m': 0.9}, {**base, 'moving_min_clearance_m': None},
+            {**base, 'moving_min_clearance_m': 0.6, 'min_clearance_m': 0.5}]
+    summary = graph.summarise(runs)
+    assert summary['moving_min_clearance_m'] == 0.6 and summary['min_clearance_m'] == 0.4
+    assert graph.summarise(runs[1:2])['moving_min_clearance_m'] is None

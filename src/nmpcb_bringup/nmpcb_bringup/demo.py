@@ -287,6 +287,7 @@ def run_scenario(run: GraphRun) -> dict:
         summary['time_to_goal_s'] = monitor.sim_number('run_time_s') if monitor.status == 'goal_reached' else None
         summary['run_time_s'] = monitor.sim_number('run_time_s')
         summary['min_clearance_m'] = monitor.sim_number('min_clearance_m')
+        summary['moving_min_clearance_m'] = monitor.sim_number('moving_min_clearance_m')   # None without walkers
         summary['watchdog_stops'] = monitor.sim_number('watchdog_stops')
     monitor.close()
     if driving is not None and ended[0] > driving[0]:

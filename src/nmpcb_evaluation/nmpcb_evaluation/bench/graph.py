@@ -113,6 +113,7 @@ def _run(job: tuple, keep_failed: Optional[str] = None) -> dict:
     row = {'planner': planner, 'controller': controller, 'scenario': family, 'seed': seed, 'config': config,
             'profile': profile, 'cores': list(cores), 'outcome': summary.get('outcome'), 'success': success,
             'time_to_goal_s': summary.get('time_to_goal_s'), 'min_clearance_m': summary.get('min_clearance_m'),
+            'moving_min_clearance_m': summary.get('moving_min_clearance_m'),
             'watchdog_stops': _count(summary.get('watchdog_stops')),
             'controller_active_after_s': summary.get('controller_active_after_s'),
             'missed_cycles': _count(check.get('missed_cycles')),
@@ -138,12 +139,14 @@ def summarise(runs: List[dict]) -> dict:
     ok = [r for r in runs if r['success']]
     nodes = sorted({n for r in runs for n in r['cpu_ms_per_cycle']})
     clearances = [r['min_clearance_m'] for r in runs if r['min_clearance_m'] is not None]
+    moving = [r['moving_min_clearance_m'] for r in runs if r.get('moving_min_clearance_m') is not None]
     return {'success_rate': len(ok) / len(runs) if runs else float('nan'),
             'collisions': sum(r['outcome'] == 'collision' for r in runs),
             'struck_while_stopped': sum(r['outcome'] == 'struck_while_stopped' for r in runs),
             'outcomes': {o: sum(r['outcome'] == o for r in runs) for o in sorted({str(r['outcome']) for r in runs})},
             'time_to_goal_s': _mean(r['time_to_goal_s'] for r in ok),
             'min_clearance_m': float(min(clearances)) if clearances else None,
+            'moving_min_clearance_m': float(min(moving)) if moving else None,
             'watchdog_stops': sum(r['watchdog_stops'] or 0 for r in runs),
             'controller_active_after_s': _mean(r.get('controller_active_after_s') for r in runs),
             'missed_cycles': sum(r['missed_cycles'] or 0 for r in runs),
