@@ -206,20 +206,21 @@ def test_a_walker_has_its_velocity_on_obstacles_tracks_stamped_like_its_obstacle
     assert walker_rows >= 15
 
 
-def test_a_scan_newer_than_the_odometry_waits_for_the_odometry_that_covers_it(graph, sick):
+def test_a_scan_newer_than_the_odometry_waits_for_the_odometry_that_covers_it(graph):
     scan_pub, odom_pub, markers, _ = connect(graph)
-    scan, odom = sick.scans[0], sick.odom[0]
+    t0 = 50.0
+    scan = synthetic_scan([wall(4.0, -3.0, 4.0, 3.0)], stamp=t0)
     deadline = time.monotonic() + 15.0
     while not markers:          # the first messages may beat discovery
         assert time.monotonic() < deadline, 'no obstacle set for the first scan'
-        odom_pub.publish(odom_msg(*odom))
+        odom_pub.publish(odom_msg(t0, 0.0, 0.0, 0.0))
         time.sleep(0.05)
         scan_pub.publish(scan_msg(scan))
         time.sleep(0.2)
 
     # Far beyond max_pose_extrapolation (0.05 s) of the newest odometry: no pose yet.
-    stamp = scan.stamp + 1.0
-    odom_pub.publish(odom_msg(scan.stamp + 0.5, *odom[1:]))
+    stamp = t0 + 1.0
+    odom_pub.publish(odom_msg(t0 + 0.5, 0.0, 0.0, 0.0))
     time.sleep(0.05)
     scan_pub.publish(scan_msg(scan, stamp=stamp))
 
@@ -227,7 +228,7 @@ def test_a_scan_newer_than_the_odometry_waits_for_the_odometry_that_covers_it(gr
         return any(math.isclose(stamp_to_seconds(m.markers[0].header.stamp), stamp, abs_tol=1e-6) for _, m in markers)
     time.sleep(0.3)
     assert not answered(), 'the scan had no pose, yet it was answered'
-    odom_pub.publish(odom_msg(stamp + 0.02, *odom[1:]))
+    odom_pub.publish(odom_msg(stamp + 0.02, 0.0, 0.0, 0.0))
     wait_until(answered, 2.0, 'the set of the scan, once its odometry came')
     values = diagnostic_values(graph.wait_for('diagnostics', DiagnosticArray,
                                               lambda m: 'scans_processed' in diagnostic_values(m)))
