@@ -83,6 +83,20 @@ def connect(graph):
     return scan_pub, odom_pub, markers, polygons
 
 
+def first_set(scan_pub, odom_pub, markers, scan, odom) -> None:
+    """Repeat the first scan, with its odometry (stamp, x, y, yaw), until its set arrives.
+
+    The first messages may beat discovery.
+    """
+    deadline = time.monotonic() + 15.0
+    while not markers:
+        assert time.monotonic() < deadline, 'no obstacle set for the first scan'
+        odom_pub.publish(odom_msg(*odom))
+        time.sleep(0.05)
+        scan_pub.publish(scan_msg(scan))
+        time.sleep(0.2)
+
+
 def test_real_scans_give_atomic_sets_of_closed_line_strips(graph, sick):
     scan_pub, odom_pub, markers, polygons = connect(graph)
     sent = set()
@@ -126,14 +140,7 @@ def test_real_scans_give_atomic_sets_of_closed_line_strips(graph, sick):
 def test_a_nan_scan_and_a_foreign_frame_are_counted_not_fatal(graph, sick):
     scan_pub, odom_pub, markers, _ = connect(graph)
     scan, odom = sick.scans[0], sick.odom[0]
-    # Repeat the first scan until its set arrives (the first messages may beat discovery).
-    deadline = time.monotonic() + 15.0
-    while not markers:
-        assert time.monotonic() < deadline, 'no obstacle set for the first scan'
-        odom_pub.publish(odom_msg(*odom))
-        time.sleep(0.05)
-        scan_pub.publish(scan_msg(scan))
-        time.sleep(0.2)
+    first_set(scan_pub, odom_pub, markers, scan, odom)
     before = diagnostic_values(graph.wait_for('diagnostics', DiagnosticArray,
                                               lambda m: 'scans_processed' in diagnostic_values(m)))
 
@@ -210,13 +217,7 @@ def test_a_scan_newer_than_the_odometry_waits_for_the_odometry_that_covers_it(gr
     scan_pub, odom_pub, markers, _ = connect(graph)
     t0 = 50.0
     scan = synthetic_scan([wall(4.0, -3.0, 4.0, 3.0)], stamp=t0)
-    deadline = time.monotonic() + 15.0
-    while not markers:          # the first messages may beat discovery
-        assert time.monotonic() < deadline, 'no obstacle set for the first scan'
-        odom_pub.publish(odom_msg(t0, 0.0, 0.0, 0.0))
-        time.sleep(0.05)
-        scan_pub.publish(scan_msg(scan))
-        time.sleep(0.2)
+    first_set(scan_pub, odom_pub, markers, scan, (t0, 0.0, 0.0, 0.0))
 
     # Far beyond max_pose_extrapolation (0.05 s) of the newest odometry: no pose yet.
     stamp = t0 + 1.0
