@@ -137,6 +137,7 @@ neural_dubins_planner:
     planner.recovery.route_deviation: 3.0         # m, a car this far from its route searches it again
     planner.recovery.route_replan_period: 2.0     # s, the route is checked against the obstacles (and, with none, searched again) this often
     planner.recovery.clear_distance: 10.0         # m, the route is followed until the car is this much nearer the goal than where it got stuck
+    planner.recovery.route_memory_time: 60.0      # s, the route search also knows, for this long, the obstacles perception has let go (none judged moving); 0 = only what perception holds
     planner.recovery.route_round_blocked_goal: true  # with no usable target of its own and the way to the goal blocked, the planner follows a route round at once
 
 dubins_planner:
@@ -175,6 +176,7 @@ dubins_planner:
     planner.recovery.route_deviation: 3.0         # m, a car this far from its route searches it again
     planner.recovery.route_replan_period: 2.0     # s, the route is checked against the obstacles (and, with none, searched again) this often
     planner.recovery.clear_distance: 10.0         # m, the route is followed until the car is this much nearer the goal than where it got stuck
+    planner.recovery.route_memory_time: 60.0      # s, the route search also knows, for this long, the obstacles perception has let go (none judged moving); 0 = only what perception holds
     planner.recovery.route_round_blocked_goal: true  # with no usable target of its own and the way to the goal blocked, the planner follows a route round at once
 
 # The RDA planner baseline (Han et al. 2023).

@@ -2,9 +2,9 @@
 
 A lack of progress is found, the car backs out along a clear way and takes a route around that
 it can drive, and a goal no route reaches is given up. The closed loops run the stack as the
-graph does (the network, MDD-I, the paper's config). In the real-time graph the wide wall
-passes; the boxed goal does not (perception remembers too little to see that no way exists):
-docs/benchmarks.md, the graph bench.
+graph does (the network, MDD-I, the paper's config), with known obstacles and, for the boxed
+goal, perceived ones too: perception forgets what it saw within seconds, and the route search
+keeps what it lets go (`ObstacleMemory`). The same in the real-time graph: test_recovery_graph.py.
 """
 from dataclasses import replace
 
@@ -16,9 +16,9 @@ from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import MpcController
 from nmpcb_controller.ocp import MpcParams
 from nmpcb_evaluation.bench.tables import Setup, make_planner, scenario_of
-from nmpcb_evaluation.closed_loop import run_closed_loop
+from nmpcb_evaluation.closed_loop import SimulatedPerception, run_closed_loop
 from nmpcb_evaluation.testing import BENT_WALL, BOX, DEADLOCK_GOAL, deadlock_scenario
-from nmpcb_planner.recovery import NORMAL, REVERSE, ROUTE, UNREACHABLE, Recovery, RecoveryParams
+from nmpcb_planner.recovery import NORMAL, REVERSE, ROUTE, UNREACHABLE, ObstacleMemory, Recovery, RecoveryParams
 
 CAR = VehicleParams()
 PARAMS = RecoveryParams()
@@ -234,6 +234,41 @@ def test_the_parameters_are_checked():
         RecoveryParams(progress_window=0.0)
     with pytest.raises(ValueError):
         RecoveryParams(route_clearance=-0.1)
+    with pytest.raises(ValueError):
+        RecoveryParams(route_memory_time=-1.0)
+
+
+# --- what the route search knows -------------------------------------------------------------
+
+SIDE = ConvexPolygon.rectangle(10.0, 5.0, 4.0, 0.2)
+OTHER_SIDE = ConvexPolygon.rectangle(10.0, -5.0, 4.0, 0.2)
+
+
+def test_an_obstacle_perception_lets_go_is_known_to_the_route_search_for_the_memory_time():
+    memory = ObstacleMemory(keep=60.0)
+    assert memory.update([SIDE, OTHER_SIDE], [1, 2], [False, False], 0.0) == [SIDE, OTHER_SIDE]
+    assert memory.update([OTHER_SIDE], [2], [False], 1.0) == [OTHER_SIDE, SIDE]        # let go, still known
+    assert memory.update([], [], [], 60.0) == [SIDE, OTHER_SIDE]
+    assert memory.update([], [], [], 60.5) == [OTHER_SIDE]                             # 60.5 s since it came
+    assert memory.update([], [], [], 61.5) == []
+    memory.update([SIDE], [1], [False], 62.0)
+    memory.reset()
+    assert memory.update([], [], [], 62.1) == [] and len(memory) == 0
+
+
+def test_an_outline_merged_into_another_walkers_and_no_memory_are_not_kept():
+    memory = ObstacleMemory(keep=60.0)
+    piece = ConvexPolygon.rectangle(10.0, 5.0, 1.0, 0.1)
+    memory.update([piece], [1], [False], 0.0)
+    assert memory.update([SIDE], [2], [False], 0.1) == [SIDE]                 # refitted into the longer one
+    walker = ConvexPolygon.rectangle(0.0, 3.0, 0.5, 0.5)
+    memory.update([SIDE, walker], [2, 3], [False, False], 0.2)               # not yet judged moving
+    memory.update([SIDE, walker.translated(np.array([0.1, 0.0]))], [2, 3], [False, True], 0.3)
+    assert memory.update([SIDE], [2], [False], 0.4) == [SIDE]                 # it walked away: no ghost
+    assert ObstacleMemory(keep=0.0).update([SIDE], [2], [False], 0.0) == [SIDE]
+    forgetful = ObstacleMemory(keep=0.0)
+    forgetful.update([SIDE], [2], [False], 0.0)
+    assert forgetful.update([], [], [], 0.1) == []
 
 
 # --- in the closed loop --------------------------------------------------------------------
@@ -271,4 +306,16 @@ def test_an_unreachable_goal_is_given_up_in_the_configured_time_with_the_car_sti
             best, last_progress = distance, 0.1 * k
     braking = np.max(np.abs(record.trajectory[:, 2])) / CAR.max_accel + 0.5
     assert record.time <= last_progress + PARAMS.progress_window + 0.3 + braking
+    assert abs(record.trajectory[-1, 2]) < 0.05 and record.min_clearance > 0.0
+
+
+@pytest.mark.slow
+def test_a_perceived_boxed_goal_is_given_up_once_the_car_has_been_round_the_box():
+    # Perception keeps what it saw for seconds and within its range: without the route search's
+    # memory some side of the box is always forgotten, and the car circles it to the time limit.
+    planner, controller = _stack()
+    setup = Setup.of('sim_paper')
+    record = run_closed_loop(deadlock_scenario(BOX, 'boxed_goal'), CAR, controller, planner, sim_params=setup.sim,
+                             perception=SimulatedPerception(setup.lidar, setup.perception))
+    assert record.outcome == 'goal_unreachable', record.outcome
     assert abs(record.trajectory[-1, 2]) < 0.05 and record.min_clearance > 0.0

@@ -124,3 +124,15 @@ def test_goal_timeout_and_bounds():
     sim = Simulator(scenario, CAR)
     drive(sim, 2.0, 0.0, 3.0)
     assert sim.outcome is Outcome.OUT_OF_BOUNDS
+
+
+def test_a_goal_given_up_ends_the_run_once_the_car_stands_and_not_while_it_is_taken_up_again():
+    sim = Simulator(open_field(), CAR)
+    drive(sim, 2.0, 0.0, 2.0)
+    sim.give_up()
+    assert sim.outcome is Outcome.RUNNING                        # still braking: its stop is judged too
+    sim.give_up(False)                                           # a way opened again
+    drive(sim, 0.0, 0.0, 2.0)
+    assert sim.outcome is Outcome.RUNNING and sim.state[2] == 0.0
+    sim.give_up()
+    assert sim.outcome is Outcome.GOAL_UNREACHABLE

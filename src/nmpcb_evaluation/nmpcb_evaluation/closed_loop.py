@@ -1,6 +1,6 @@
 """Closed loop without ROS: the simulator core and the controller core in lock-step, in process.
 
-Each control step: the planner (`planner.plan(state, goal, obstacles, t)`, see Planner) gives a
+Each control step: the planner (`planner.plan(state, goal, obstacles, t, ids, moving)`, see Planner) gives a
 time-parametrised reference (every `replan_every` steps), the controller gets the sim's
 odometry (the true state, unless a perturbation makes it drift) and the scenario's true
 obstacles (as in the paper's simulation; its walkers where they are at that moment, with their
@@ -33,18 +33,18 @@ from nmpcb_sim.lidar import Lidar, LidarParams
 from nmpcb_sim.perturbations import PerturbationParams
 from nmpcb_sim.world import Outcome, SimParams, Simulator
 
-# A car slower than this [m/s] stands still.
-STANDSTILL = 0.01
-
 
 class Planner(Protocol):
     """What the closed loop plans with.
 
-    `plan(state, goal, obstacles, t)` returns a result with its `plan` (a Plan) and its `source`
-    ('unreachable': the planner gave the goal up; the run ends once the car stands).
+    `plan(state, goal, obstacles, t, ids, moving)` returns a result with its `plan` (a Plan) and
+    its `source` ('unreachable': the planner gave the goal up; the run ends once the car
+    stands). With perception, `ids` are the obstacles' stable keys and `moving` (n,) whether
+    each is judged moving; with known obstacles both are None.
     """
 
-    def plan(self, state: np.ndarray, goal: np.ndarray, obstacles: list, t: float): ...
+    def plan(self, state: np.ndarray, goal: np.ndarray, obstacles: list, t: float,
+             ids: Optional[list] = None, moving: Optional[np.ndarray] = None): ...
 
 
 class SimulatedPerception:
@@ -126,7 +126,6 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
     record = RunRecord(scenario=scenario.name, outcome=sim.outcome.value, time=0.0)
     trajectory = [sim.state.copy()]
     plan = None
-    given_up = False
     step = 0
     fallbacks_before = Counter(controller.fallbacks)
     unconverged_before = controller.accepted_unconverged
@@ -141,9 +140,11 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         obstacles, ids, motion = perception(sim) if perception else (sim.obstacles, None, true_motion(sim))
         if plan is None or step % replan_every == 0:
             start = time.perf_counter()
-            planned = planner.plan(sim.odometry, scenario.goal, obstacles, now)
+            planned = planner.plan(sim.odometry, scenario.goal, obstacles, now, ids=ids,
+                                   moving=None if ids is None else np.any(motion.velocities != 0, axis=1))
             record.planner_ms.append((time.perf_counter() - start) * 1e3)
-            given_up = planned.source == UNREACHABLE
+            # The planner found no way to the goal: the run ends once the car stands where it gave up.
+            sim.give_up(planned.source == UNREACHABLE)
             plan = planned.plan
         applies = now + command_delay
         ref = plan.sample(applies, steps, dt)
@@ -166,8 +167,6 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
         sim.step(dt - command_delay)
         trajectory.append(sim.state.copy())
         step += 1
-        if given_up and abs(sim.state[2]) < STANDSTILL:
-            sim.give_up()     # the planner found no way to the goal, and the car stands where it gave up
     record.outcome = sim.outcome.value
     record.time = sim.time
     record.min_clearance = float(sim.min_clearance)

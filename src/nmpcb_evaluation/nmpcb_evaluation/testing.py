@@ -70,9 +70,13 @@ BOX = [ConvexPolygon.rectangle(40.0, 7.0, 14.0, 1.0), ConvexPolygon.rectangle(40
 
 
 def deadlock_scenario(obstacles, name: str) -> Scenario:
-    """Return a scenario from (0, 0) heading +x to DEADLOCK_GOAL among `obstacles`."""
+    """Return a scenario from (0, 0) heading +x to DEADLOCK_GOAL among `obstacles`.
+
+    The world leaves room beyond the box (to x = 70 m, y = ±30 m): a car that goes round it
+    looking for a way in stays in the world.
+    """
     return Scenario(name=name, start=np.array([0.0, 0.0, 0.0]), goal=DEADLOCK_GOAL, obstacles=obstacles,
-                    bounds=np.array([-10.0, -20.0, 50.0, 20.0]), time_limit=90.0)
+                    bounds=np.array([-10.0, -30.0, 70.0, 30.0]), time_limit=90.0)
 
 
 def _test_domain() -> int:

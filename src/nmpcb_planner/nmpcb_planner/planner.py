@@ -39,7 +39,7 @@ from nmpcb_planner.dubins import shortest_path, turn_and_straight
 from nmpcb_planner.encoding import decode_target, reference_features
 from nmpcb_planner.grid import SceneFrame, rasterize
 from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
-from nmpcb_planner.recovery import Recovery, RecoveryParams
+from nmpcb_planner.recovery import ObstacleMemory, Recovery, RecoveryParams
 
 
 @dataclass(frozen=True)
@@ -113,14 +113,17 @@ class NeuralDubinsPlanner:
         self._geometry_cache = (None, np.zeros((0, 2)), np.zeros(0))
         self.recovery = Recovery(params.recovery, vehicle, self.radius, params.goal_decel, params.path_step,
                                  params.goal_tolerance)
+        self.memory = ObstacleMemory(params.recovery.route_memory_time)
         self.reset()
         self._reached = False
 
     # --- episode --------------------------------------------------------------------------
 
     def reset(self) -> None:
+        """Start afresh: a new episode; the route search forgets what perception let go (an odometry jump moves it)."""
         self._goal = None
         self.recovery.reset()
+        self.memory.reset()
         self._checked = (b'', b'', '')      # (goal, obstacle key, goal_problem) of the last check
 
     def goal_problem(self, goal, obstacles: Sequence[Obstacle]) -> str:
@@ -164,7 +167,12 @@ class NeuralDubinsPlanner:
 
     # --- the step ---------------------------------------------------------------------------
 
-    def plan(self, state, goal, obstacles: Sequence[Obstacle], t: float) -> PlannerResult:
+    def plan(self, state, goal, obstacles: Sequence[Obstacle], t: float, ids: Optional[Sequence] = None,
+             moving: Optional[Sequence[bool]] = None) -> PlannerResult:
+        """Plan one step; `ids` (stable keys of perceived obstacles) let the route search keep those perception lets go.
+
+        `moving`: whether each obstacle is judged moving (never kept); default none.
+        """
         state = np.asarray(state, dtype=float).reshape(4)
         pose = np.array([state[0], state[1], state[3]])
         goal = np.asarray(goal, dtype=float).reshape(3)
@@ -180,7 +188,9 @@ class NeuralDubinsPlanner:
         if self._reached or to_goal <= self.params.goal_tolerance:
             self._reached = True
             return self._hold(pose, t)
-        recovering = self.recovery.step(pose, goal, obstacles, t)
+        known = obstacles if ids is None else self.memory.update(
+            obstacles, ids, [False] * len(ids) if moving is None else moving, t)
+        recovering = self.recovery.step(pose, goal, known, t)
         if recovering is not None and not self.recovery.guiding:
             return PlannerResult(recovering.plan, recovering.plan.end, recovering.source)
         if self.checkpoint is None or to_goal <= self._goal_distance():
@@ -199,7 +209,7 @@ class NeuralDubinsPlanner:
             if path is not None:
                 return self._along(path, target, t, 'last_target', fallback=fallback)
         to_goal = self._to(pose, goal, t, 'goal', stop=True, fallback=fallback)
-        round_blocked = self.recovery.round_blocked(pose, goal, to_goal.plan.poses, obstacles, t)
+        round_blocked = self.recovery.round_blocked(pose, goal, to_goal.plan.poses, known, t)
         if round_blocked is not None:
             return PlannerResult(round_blocked.plan, round_blocked.plan.end, round_blocked.source, fallback)
         return to_goal

@@ -684,7 +684,8 @@ class ClosedLoopRda:
         self.statuses = {}
         self.solve_ms = []
 
-    def plan(self, state, goal, obstacles, t) -> 'RdaResult':
+    def plan(self, state, goal, obstacles, t, ids=None, moving=None) -> 'RdaResult':
+        """Plan one step; `ids` and `moving` (perceived keys) are left out, as the benches have always run RDA."""
         result = self.planner.plan(state, goal, obstacles, t)
         self.statuses[result.status] = self.statuses.get(result.status, 0) + 1
         self.solve_ms.append(result.solve_time * 1e3)

@@ -12,7 +12,11 @@ the car makes progress (the planner plans as usual) and takes over when it does 
   way is drawn the planner's goal tolerance longer (where clear), since a controller holds the
   car within its tolerance of a plan's end. The controller checks every command against its
   certified stop, in reverse as forwards.
-- **A route**: A* over the obstacles the planner is given (perception's memory included) keeps
+- **What the route search knows** (`ObstacleMemory`): the obstacles the planner is given
+  (perception's memory), and for `route_memory_time` those perception has let go. Perception
+  keeps what it saw for seconds and within its range: a search over that alone finds a way
+  through every side it has forgotten, and never learns that no way exists.
+- **A route**: A* over the obstacles the route search knows keeps
   the rear axle half the car's width plus `route_clearance` from them where it can, leaving
   the way the car faces where it can. An A* route turns on the spot where the car cannot, so
   it is redrawn as Dubins hops from the car's pose (turns of `route_turn_margin` times the
@@ -79,6 +83,8 @@ class RecoveryParams:
                                        'again) this often')
     clear_distance: float = param(10.0, 'm', 'the route is followed until the car is this much nearer the goal than '
                                   'where it got stuck')
+    route_memory_time: float = param(60.0, 's', 'the route search also knows, for this long, the obstacles perception '
+                                     'has let go (none judged moving); 0 = only what perception holds')
     route_round_blocked_goal: bool = param(True, '', 'where the planner has no usable target and the way to the goal '
                                            'is blocked, follow a route round at once (off: that way, until a deadlock)')
 
@@ -88,12 +94,61 @@ class RecoveryParams:
                      'route_deviation', 'route_replan_period', 'clear_distance'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'recovery.{name} must be positive, got {getattr(self, name)}')
-        if min(self.reverse_distance, self.reverse_clearance, self.route_clearance, self.route_margin) < 0:
+        if min(self.reverse_distance, self.reverse_clearance, self.route_clearance, self.route_margin,
+               self.route_memory_time) < 0:
             raise ValueError('recovery distances and clearances must not be negative')
         if not self.route_detour >= 1.0:
             raise ValueError(f'recovery.route_detour must be at least 1, got {self.route_detour}')
         if not self.route_turn_margin >= 1.0:
             raise ValueError(f'recovery.route_turn_margin must be at least 1, got {self.route_turn_margin}')
+
+
+class ObstacleMemory:
+    """The obstacles the route search knows: those of the latest set, and those perception has let go.
+
+    Kept by their stable ids, each with its latest outline, for `keep` seconds after its id
+    last came. An id that leaves the set while one obstacle of the set holds all its outline
+    was merged into that one (perception refits what it sees) and is not kept; one judged
+    moving is never kept, so a walker leaves no ghosts in the way.
+    """
+
+    def __init__(self, keep: float):
+        self.keep = keep
+        self._kept: dict = {}           # id -> (obstacle, time its id last came)
+        self._present: set = set()      # the ids of the latest set
+
+    def reset(self) -> None:
+        self._kept.clear()
+        self._present = set()
+
+    def __len__(self) -> int:
+        return len(self._kept)
+
+    def update(self, obstacles: Sequence[Obstacle], ids: Sequence, moving: Sequence[bool], t: float) -> list:
+        """Take the set (`moving`: whether each is judged moving) at time t; return it and the let-go ones kept."""
+        obstacles = list(obstacles)
+        if self.keep <= 0:
+            return obstacles
+        present = set(ids)
+        for i in self._present - present:
+            if i in self._kept and _held(self._kept[i][0], obstacles):
+                del self._kept[i]
+        for i, o, m in zip(ids, obstacles, moving):
+            if m:
+                self._kept.pop(i, None)
+            else:
+                self._kept[i] = (o, t)
+        self._present = present
+        for i in [i for i, (_, seen) in self._kept.items() if t - seen > self.keep]:
+            del self._kept[i]
+        return obstacles + [o for i, (o, _) in self._kept.items() if i not in present]
+
+
+def _held(obstacle: Obstacle, obstacles: Sequence[Obstacle]) -> bool:
+    """Whether one of `obstacles` holds every vertex of `obstacle` (and so, both convex, all of it)."""
+    corners = getattr(obstacle, 'vertices', obstacle.centroid[None])
+    return any(np.all(o.signed_distance(corners) <= 0.0) for o in obstacles
+               if np.hypot(*(o.centroid - obstacle.centroid)) <= o.bounding_radius)
 
 
 @dataclass

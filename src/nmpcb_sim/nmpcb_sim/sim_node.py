@@ -159,10 +159,8 @@ class AckermannSim(Node):
             self.get_logger().error(f'scenario not loaded, keeping the current one: {err}')
 
     def _on_goal_status(self, msg: String) -> None:
-        """End the run when the planner gives the goal up (goal_unreachable): the car is held still."""
-        if msg.data == 'unreachable':
-            self.sim.give_up()
-            self._publish_status()
+        """End the run once the car stands after the planner gave the goal up (goal_unreachable)."""
+        self.sim.give_up(msg.data == 'unreachable')
 
     def _stamp(self):
         return seconds_to_stamp(self.epoch + self.sim.time)

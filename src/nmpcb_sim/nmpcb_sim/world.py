@@ -87,6 +87,7 @@ class Simulator:
         self.accel = 0.0
         self.time = 0.0
         self.outcome = Outcome.RUNNING
+        self._given_up = False
         self._clearance = RectangleClearance(scenario.obstacles)
         self.min_clearance = self._footprint_clearance(math.inf)
         self._moving = list(scenario.moving_obstacles)
@@ -208,6 +209,8 @@ class Simulator:
         if self.outcome is Outcome.RUNNING:
             if np.hypot(*(self.scenario.goal[:2] - self._odometry_pose[:2])) <= self.scenario.goal_tolerance:
                 self.outcome = Outcome.GOAL_REACHED
+            elif self._given_up and abs(self.state[2]) <= self.params.standstill_speed:
+                self.outcome = Outcome.GOAL_UNREACHABLE
             elif self.run_time >= self.scenario.time_limit or self._never_told_to_move():
                 self.outcome = Outcome.TIMEOUT
 
@@ -253,10 +256,13 @@ class Simulator:
         """Return the moving obstacles where they are now, in the scenario's order (their ids)."""
         return [m.shape.translated(d) for m, d in zip(self._moving, self.moving_offsets())]
 
-    def give_up(self) -> None:
-        """End the run as the stack asks: it found no way to the goal (the car is held still)."""
-        if self.outcome is Outcome.RUNNING:
-            self.outcome = Outcome.GOAL_UNREACHABLE
+    def give_up(self, given: bool = True) -> None:
+        """Take the stack's word on the goal: given up (it found no way there), or taken up again.
+
+        A run given up ends (goal_unreachable) once the car stands, so that its stop is judged too.
+        """
+        self._given_up = given
+        self._check_end_states()
 
     def _never_told_to_move(self) -> bool:
         """Return whether the stack told the car only to stand, for the time limit since its first command."""
