@@ -245,7 +245,7 @@ OTHER_SIDE = ConvexPolygon.rectangle(10.0, -5.0, 4.0, 0.2)
 
 
 def test_an_obstacle_perception_lets_go_is_known_to_the_route_search_for_the_memory_time():
-    memory = ObstacleMemory(keep=60.0)
+    memory = ObstacleMemory(keep=60.0, tolerance=0.25)
     assert memory.update([SIDE, OTHER_SIDE], [1, 2], [False, False], 0.0) == [SIDE, OTHER_SIDE]
     assert memory.update([OTHER_SIDE], [2], [False], 1.0) == [OTHER_SIDE, SIDE]        # let go, still known
     assert memory.update([], [], [], 60.0) == [SIDE, OTHER_SIDE]
@@ -257,16 +257,24 @@ def test_an_obstacle_perception_lets_go_is_known_to_the_route_search_for_the_mem
 
 
 def test_an_outline_merged_into_another_walkers_and_no_memory_are_not_kept():
-    memory = ObstacleMemory(keep=60.0)
+    memory = ObstacleMemory(keep=60.0, tolerance=0.25)
     piece = ConvexPolygon.rectangle(10.0, 5.0, 1.0, 0.1)
     memory.update([piece], [1], [False], 0.0)
     assert memory.update([SIDE], [2], [False], 0.1) == [SIDE]                 # refitted into the longer one
+    nearly = SIDE.translated(np.array([0.0, 0.2]))                            # refitted within the tolerance
+    memory.update([nearly], [5], [False], 0.15)
+    assert memory.update([SIDE], [2], [False], 0.16) == [SIDE]
+    beside = SIDE.translated(np.array([0.0, 0.4]))                            # beyond it: another outline
+    memory.update([beside], [6], [False], 0.17)
+    assert memory.update([SIDE], [2], [False], 0.18) == [SIDE, beside]
+    memory.reset()
+    memory.update([SIDE], [2], [False], 0.19)
     walker = ConvexPolygon.rectangle(0.0, 3.0, 0.5, 0.5)
     memory.update([SIDE, walker], [2, 3], [False, False], 0.2)               # not yet judged moving
     memory.update([SIDE, walker.translated(np.array([0.1, 0.0]))], [2, 3], [False, True], 0.3)
     assert memory.update([SIDE], [2], [False], 0.4) == [SIDE]                 # it walked away: no ghost
-    assert ObstacleMemory(keep=0.0).update([SIDE], [2], [False], 0.0) == [SIDE]
-    forgetful = ObstacleMemory(keep=0.0)
+    assert ObstacleMemory(keep=0.0, tolerance=0.25).update([SIDE], [2], [False], 0.0) == [SIDE]
+    forgetful = ObstacleMemory(keep=0.0, tolerance=0.25)
     forgetful.update([SIDE], [2], [False], 0.0)
     assert forgetful.update([], [], [], 0.1) == []
 

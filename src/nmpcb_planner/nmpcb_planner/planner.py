@@ -113,7 +113,7 @@ class NeuralDubinsPlanner:
         self._geometry_cache = (None, np.zeros((0, 2)), np.zeros(0))
         self.recovery = Recovery(params.recovery, vehicle, self.radius, params.goal_decel, params.path_step,
                                  params.goal_tolerance)
-        self.memory = ObstacleMemory(params.recovery.route_memory_time)
+        self.memory = ObstacleMemory(params.recovery.route_memory_time, params.recovery.route_resolution / 2)
         self.reset()
         self._reached = False
 

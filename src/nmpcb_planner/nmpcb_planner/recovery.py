@@ -107,13 +107,14 @@ class ObstacleMemory:
     """The obstacles the route search knows: those of the latest set, and those perception has let go.
 
     Kept by their stable ids, each with its latest outline, for `keep` seconds after its id
-    last came. An id that leaves the set while one obstacle of the set holds all its outline
-    was merged into that one (perception refits what it sees) and is not kept; one judged
-    moving is never kept, so a walker leaves no ghosts in the way.
+    last came. An id that leaves the set while one obstacle of the set, grown by `tolerance`,
+    holds all its outline was refitted into that one (perception fits each scan afresh; half a
+    search cell marks hardly a cell more) and is not kept; one judged moving is never kept, so
+    a walker leaves no ghosts in the way.
     """
 
-    def __init__(self, keep: float):
-        self.keep = keep
+    def __init__(self, keep: float, tolerance: float):
+        self.keep, self.tolerance = keep, tolerance
         self._kept: dict = {}           # id -> (obstacle, time its id last came)
         self._present: set = set()      # the ids of the latest set
 
@@ -131,7 +132,7 @@ class ObstacleMemory:
             return obstacles
         present = set(ids)
         for i in self._present - present:
-            if i in self._kept and _held(self._kept[i][0], obstacles):
+            if i in self._kept and _held(self._kept[i][0], obstacles, self.tolerance):
                 del self._kept[i]
         for i, o, m in zip(ids, obstacles, moving):
             if m:
@@ -144,11 +145,11 @@ class ObstacleMemory:
         return obstacles + [o for i, (o, _) in self._kept.items() if i not in present]
 
 
-def _held(obstacle: Obstacle, obstacles: Sequence[Obstacle]) -> bool:
-    """Whether one of `obstacles` holds every vertex of `obstacle` (and so, both convex, all of it)."""
+def _held(obstacle: Obstacle, obstacles: Sequence[Obstacle], tolerance: float) -> bool:
+    """Whether one of `obstacles`, grown by `tolerance`, holds every vertex of `obstacle` (both convex: all of it)."""
     corners = getattr(obstacle, 'vertices', obstacle.centroid[None])
-    return any(np.all(o.signed_distance(corners) <= 0.0) for o in obstacles
-               if np.hypot(*(o.centroid - obstacle.centroid)) <= o.bounding_radius)
+    return any(np.all(o.signed_distance(corners) <= tolerance) for o in obstacles
+               if np.hypot(*(o.centroid - obstacle.centroid)) <= o.bounding_radius + tolerance)
 
 
 @dataclass
