@@ -398,7 +398,9 @@ class Recovery:
     def _blocked(self, obstacles) -> bool:
         """Whether an obstacle now lies on the route (within half the car's width of it)."""
         half = self.vehicle.width / 2
-        return any(np.any(o.signed_distance(self._route) < half) for o in obstacles)
+        # Only an obstacle whose bounding circle comes within reach needs its exact distance.
+        return any(np.any(o.signed_distance(self._route) < half) for o in obstacles
+                   if np.min(np.hypot(*(self._route - o.centroid).T)) - o.bounding_radius < half)
 
     def _off_route(self, pose: np.ndarray) -> bool:
         return float(np.min(np.hypot(*(self._route - pose[:2]).T))) > self.params.route_deviation
