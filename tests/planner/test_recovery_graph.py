@@ -38,7 +38,7 @@ def test_in_the_graph_the_car_backs_out_of_a_wall_too_wide_and_reaches_the_goal_
 
 @pytest.mark.slow
 def test_in_the_graph_a_boxed_goal_is_given_up_with_the_car_still(tmp_path):
-    # Given up once the route search has seen every side: 86 s into one graph run, 38 s in process.
+    # Given up once the route search has seen every side: 68 and 86 s into two graph runs, 38 s in process.
     summary = _run(tmp_path, replace(deadlock_scenario(BOX, 'boxed_goal'), time_limit=150.0))
     assert summary['outcome'] == 'goal_unreachable', (tmp_path / 'graph.log').read_text()[-3000:]
     track = true_track(load_run(tmp_path / 'bag'))
