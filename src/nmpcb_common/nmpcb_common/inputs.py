@@ -14,12 +14,14 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from nmpcb_common.cdr import decode_odometry
 from nmpcb_common.marker_cdr import decode_obstacles
 from nmpcb_common.msgconv import quaternion_to_yaw
 from nmpcb_common.node import LATCHED_QOS, LATEST_QOS, RELIABLE_QOS, Diagnostics, Intake
+from nmpcb_common.tracks_cdr import ObstacleTracks, decode_tracks
 
 
 class PlanningInputs:
@@ -27,9 +29,10 @@ class PlanningInputs:
 
     It holds the latest finite odometry state [x, y, v, theta] of base_link in odom that
     `take_odometry` took, with its receive time, the latest obstacle set (polygons, their stable
-    ids and its stamp), and the goal [x, y, theta]. A message that cannot be used changes nothing
-    and is counted on `diagnostics` (`odom_rejected`, `odom_malformed`, `obstacles_rejected`,
-    `obstacles_malformed`, `goal_rejected`; a goal's reason is logged too).
+    ids and its stamp), the latest `obstacles/tracks` where subscribed, and the goal [x, y, theta].
+    A message that cannot be used changes nothing and is counted on `diagnostics`
+    (`odom_rejected`, `odom_malformed`, `obstacles_rejected`, `obstacles_malformed`,
+    `tracks_malformed`, `goal_rejected`; a goal's reason is logged too).
     """
 
     def __init__(self, node: Node, diagnostics: Diagnostics, frame_id: str, max_speed: float = math.inf,
@@ -46,6 +49,7 @@ class PlanningInputs:
         self.polygons: list = []
         self.ids: list = []
         self.obstacles_stamp: Optional[Tuple[int, int]] = None     # (sec, nanosec), the scan's
+        self.tracks: Optional[ObstacleTracks] = None
         self.goal: Optional[np.ndarray] = None
         self._intake: Optional[Intake] = None
         self._odom = None
@@ -53,8 +57,8 @@ class PlanningInputs:
     def now(self) -> float:
         return self._node.get_clock().now().nanoseconds * 1e-9
 
-    def subscribe(self, goal: bool, on_obstacles: Optional[Callable[[], None]] = None) -> None:
-        """Subscribe to odom and obstacles, and to goal_pose too when `goal`.
+    def subscribe(self, goal: bool, on_obstacles: Optional[Callable[[], None]] = None, tracks: bool = False) -> None:
+        """Subscribe to odom and obstacles, to goal_pose too when `goal`, to obstacles/tracks when `tracks`.
 
         goal_pose is subscribed transient-local, to get a latched goal such as the sim's, and
         volatile, since a transient-local reader does not match a volatile writer such as RViz's
@@ -64,6 +68,9 @@ class PlanningInputs:
         # Taken as bytes: cdr and marker_cdr read them several times faster than rclpy builds the messages.
         self._intake = Intake(self._node)
         self._odom = self._intake.subscribe(Odometry, 'odom', RELIABLE_QOS)
+        if tracks:
+            # Subscribed before the obstacles: when both wait, the executor takes the tracks first.
+            self._node.create_subscription(PointCloud2, 'obstacles/tracks', self.on_tracks, LATEST_QOS, raw=True)
         self._node.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, LATEST_QOS, raw=True)
         if goal:
             self._node.create_subscription(PoseStamped, 'goal_pose', self.on_goal, LATCHED_QOS)
@@ -120,6 +127,12 @@ class PlanningInputs:
         self.polygons = [poly for _, poly in obstacles.polygons]
         if self._after_obstacles is not None:
             self._after_obstacles()
+
+    def on_tracks(self, data: bytes) -> None:
+        """Take serialized obstacles/tracks; damaged bytes leave the last ones in place."""
+        tracks = self._diag.decoded(decode_tracks, data, 'tracks_malformed', 'obstacles/tracks')
+        if tracks is not None:
+            self.tracks = tracks
 
     def on_goal(self, msg) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.frame_id:

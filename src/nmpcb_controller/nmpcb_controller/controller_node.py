@@ -19,7 +19,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool
 
 from nmpcb_common.cdr import decode_path, encode_path
@@ -33,7 +32,6 @@ from nmpcb_common.node import (
 )
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
-from nmpcb_common.tracks_cdr import ObstacleTracks, decode_tracks
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_controller.controller import ControlOutput, MpcController, ObstacleMotion
 from nmpcb_controller.deadline import DONE, DeadlineRunner
@@ -108,12 +106,8 @@ class ControllerNode(LifecycleNode):
         self.diag.set('solver', self.mpc_params.solver)
 
         self._plan = None
-        self._tracks: Optional[ObstacleTracks] = None
-        if self.mpc_params.predict_obstacles:
-            # Subscribed before the obstacles: when both wait, the executor takes the tracks first.
-            self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
         self.inputs = PlanningInputs(self, self.diag, self.p.odom_frame)
-        self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles)
+        self.inputs.subscribe(goal=False, on_obstacles=self._on_obstacles, tracks=self.mpc_params.predict_obstacles)
         self.create_subscription(Path, 'plan', self._on_plan, LATEST_QOS, raw=True)
         cmd_type = TwistStamped if self.p.cmd_vel_stamped else Twist
         self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', LATEST_QOS)
@@ -192,24 +186,20 @@ class ControllerNode(LifecycleNode):
             return
         self._plan = plan
 
-    def _on_tracks(self, data: bytes) -> None:
-        tracks = self.diag.decoded(decode_tracks, data, 'tracks_malformed', 'obstacles/tracks')
-        if tracks is not None:
-            self._tracks = tracks
-
     def _motion(self, now: float) -> Optional[ObstacleMotion]:
         """Return the motion of the obstacle set from the tracks of its scan; None (all static) without."""
         stamp = self.inputs.obstacles_stamp
         if not self.mpc_params.predict_obstacles or stamp is None or not self.inputs.ids:
             return None
-        if self._tracks is None or self._tracks.stamp != stamp:
+        tracks = self.inputs.tracks
+        if tracks is None or tracks.stamp != stamp:
             self.diag.count('tracks_missing')
             return None
         time = stamp[0] + stamp[1] * 1e-9
         if now - time > self.p.tracks_timeout:
             self.diag.count('tracks_stale')
             return None
-        return ObstacleMotion.of_tracks(self._tracks, self.inputs.ids, time)
+        return ObstacleMotion.of_tracks(tracks, self.inputs.ids, time)
 
     def _on_obstacles(self) -> None:
         # A set right after a timer step (a late scan) waits for the next one: at most one

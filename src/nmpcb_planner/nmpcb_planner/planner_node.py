@@ -15,7 +15,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from nmpcb_common.cdr import encode_path
@@ -30,7 +29,6 @@ from nmpcb_common.node import (
 )
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
-from nmpcb_common.tracks_cdr import decode_tracks
 from nmpcb_common.vehicle import VehicleParams
 from nmpcb_planner.planner import GoalRefused, NeuralDubinsPlanner, PlannerParams, PlannerResult
 from nmpcb_planner.recovery import REVERSE, ROUTE, UNREACHABLE
@@ -79,10 +77,8 @@ class PlannerNode(LifecycleNode):
                                      self.p.odom_jump_tolerance)
         if np.all(np.isfinite(self.p.goal)):
             self.inputs.set_goal(np.array(self.p.goal, dtype=float), 'parameter goal')
-        self.inputs.subscribe(goal=True)
-        # Ids perception judges moving: the route search never keeps them once perception lets them go.
-        self._moving_ids: frozenset = frozenset()
-        self.create_subscription(PointCloud2, 'obstacles/tracks', self._on_tracks, LATEST_QOS, raw=True)
+        # The tracks say which obstacles move: the route search never keeps those once perception lets them go.
+        self.inputs.subscribe(goal=True, tracks=True)
         self.plan_pub = self.create_publisher(Path, 'plan', LATEST_QOS)
         self.target_pub = self.create_publisher(PoseStamped, 'plan/target', RELIABLE_QOS)
         self.goal_status_pub = self.create_publisher(String, 'goal_status', LATCHED_QOS)
@@ -141,9 +137,9 @@ class PlannerNode(LifecycleNode):
         now = self.inputs.now()
         started = time.perf_counter()
         try:
-            ids = self.inputs.ids
-            result = self.core.plan(state, goal, self.inputs.polygons, now, ids=ids,
-                                    moving=[i in self._moving_ids for i in ids])
+            ids, tracks = self.inputs.ids, self.inputs.tracks
+            moving = set() if tracks is None else {int(i) for i, m in zip(tracks.ids, tracks.moving) if m}
+            result = self.core.plan(state, goal, self.inputs.polygons, now, ids=ids, moving=[i in moving for i in ids])
         except GoalRefused as refused:
             if self._refused_goal is None or not np.array_equal(self._refused_goal, goal):
                 self.get_logger().error(f'goal refused: {refused}')
@@ -174,11 +170,6 @@ class PlannerNode(LifecycleNode):
             self.diagnostics.status(DiagnosticStatus.OK, result.source)
         self._publish(result, now)
         self._report_goal(GOAL_STATUS.get(result.source, 'active'))
-
-    def _on_tracks(self, data: bytes) -> None:
-        tracks = self.diagnostics.decoded(decode_tracks, data, 'tracks_malformed', 'obstacles/tracks')
-        if tracks is not None:
-            self._moving_ids = frozenset(int(i) for i, m in zip(tracks.ids, tracks.moving) if m)
 
     def _report_goal(self, status: str) -> None:
         """Publish the goal's status when it changes (latched: a late subscriber gets it too)."""
