@@ -149,7 +149,8 @@ def test_a_graph_run_drives_on_a_cluster_worker_and_reports_every_figure(cluster
     run = _nmpcb('bench', 'graph', '--families', 'line', '--runs', '1', '--cluster', cluster, '--json', str(out))
     [row] = json.loads(out.read_text())
     assert row['bench'] == 'graph' and row['scenario'] == 'line' and row['runs'] == 1
-    assert row['success_rate'] == 1.0 and row['collisions'] == 0, row['failed_runs']
+    assert row['success_rate'] == 1.0 and row['collisions'] == 0, \
+        [(r['outcome'], r['crashed'], r['log_tail']) for r in row['failed_runs']]
     for key in ('time_to_goal_s', 'min_clearance_m', 'latency_median_ms', 'latency_p99_ms', 'latency_max_ms'):
         assert isinstance(row[key], float) and math.isfinite(row[key]) and row[key] > 0, key
     assert row['latency_median_ms'] <= row['latency_p99_ms'] <= row['latency_max_ms']

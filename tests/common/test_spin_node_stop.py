@@ -36,5 +36,17 @@ def test_a_hung_teardown_ends_the_process_after_the_nodes_own_last_work(tmp_path
     took = time.monotonic() - signalled
     assert proc.returncode == 0, err
     assert 'finished' in out
-    assert 'did not destroy the node' in err
-    assert took < 3.0                 # inside the hard deadline, which would exit 1
+    assert 'rclpy did not shut down' in err
+    assert took < 4.0                 # the teardown's deadline, not the node's 60 s
+
+
+def test_a_hung_last_work_of_the_node_exits_hard_saying_where():
+    hung_finish = NODE.replace("print('finished', flush=True)", 'time.sleep(60)').replace(
+        'time.sleep(60)               # as rclpy', 'pass  # as rclpy')
+    proc = subprocess.Popen([sys.executable, '-c', hung_finish], env=ros_environment(domain_id=61),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == 'spinning'
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 1, err
+    assert 'Timeout' in err and 'in finish' in err, err

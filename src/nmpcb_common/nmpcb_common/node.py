@@ -37,10 +37,10 @@ except ImportError:
 
 T = TypeVar('T')
 _STOP_POLL_S = 0.1
-# A node's shutdown ends within this, or the process exits hard [s].
+# A node's own last work at shutdown ends within this, or the process exits hard (1) [s].
 SHUTDOWN_DEADLINE_S = 3.0
-# rclpy's own part of it (destroying the node), after the node's own last work [s].
-TEARDOWN_DEADLINE_S = 1.0
+# rclpy's part of the shutdown, after the node's own last work; past it the process exits 0 [s].
+TEARDOWN_DEADLINE_S = 2.0
 # spin_once calls that run what the executor still has queued at shutdown (each runs at most
 # one callback of the node; an empty queue returns at once).
 _DRAIN_SPINS = 50
@@ -223,10 +223,11 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
     own handlers would shut the context down under a running callback, which then fails in
     take/publish like a crash); a second signal exits at once. PARENT_DEATH_SIGNAL, however often
     it comes, only begins the stop. The shutdown takes the node out
-    of its executor and shuts the executor down before it destroys the node (destroying a node
-    its executor still holds spun forever once), and is bounded: past SHUTDOWN_DEADLINE_S the
-    process exits hard, printing where it hung. A node whose parent (the launcher) is gone stops
-    by itself, whatever became of the parent-death signal.
+    of its executor, runs the node's own last work (`finish`), then tears rclpy down. Both parts
+    are bounded: past SHUTDOWN_DEADLINE_S in the node's work the process exits hard (1), printing
+    where it hung; past TEARDOWN_DEADLINE_S in rclpy's teardown it exits 0, the work being done.
+    A node whose parent (the launcher) is gone stops by itself, whatever became of the
+    parent-death signal.
     """
     # A crash (a segfault in a C extension) prints every thread's Python stack to stderr,
     # which the launcher keeps in the node's log.
@@ -259,38 +260,43 @@ def spin_node(factory: Callable[[], Node], args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # A C-level watchdog (it needs no GIL): whatever hangs below, the process ends.
+        # A C-level watchdog (it needs no GIL): if the node's own last work hangs, the process ends.
         faulthandler.dump_traceback_later(SHUTDOWN_DEADLINE_S, exit=True)
-        if executor is not None:
-            if node is not None:
-                executor.remove_node(node)
-                # The events executor unregisters a removed node's callbacks, and drops the
-                # events still queued for them (which hold the node's handles), only when it
-                # next runs its queue.
-                for _ in range(_DRAIN_SPINS if rclpy.ok() else 0):
-                    executor.spin_once(timeout_sec=0.0)
-            executor.shutdown(timeout_sec=SHUTDOWN_DEADLINE_S / 2)
-        if node is not None:
-            if hasattr(node, 'finish'):
-                node.finish()
-            _destroy_or_exit(node)
-        rclpy.try_shutdown()
+        if executor is not None and node is not None:
+            executor.remove_node(node)
+            # The events executor unregisters a removed node's callbacks, and drops the
+            # events still queued for them (which hold the node's handles), only when it
+            # next runs its queue.
+            for _ in range(_DRAIN_SPINS if rclpy.ok() else 0):
+                executor.spin_once(timeout_sec=0.0)
+        # Nothing spins any more: the node's last work (the recorder closes its bag) comes
+        # before rclpy's teardown, whose waits are the part that hangs now and then.
+        if node is not None and hasattr(node, 'finish'):
+            node.finish()
         faulthandler.cancel_dump_traceback_later()
+        _tear_down_or_exit(executor, node)
 
 
-def _destroy_or_exit(node: Node) -> None:
-    """Destroy the node; if rclpy's teardown hangs, end the process (exit 0): the node's work is done.
+def _tear_down_or_exit(executor, node) -> None:
+    """Shut the executor down, destroy the node, shut rclpy down; if that hangs, exit 0: the work is done.
 
     rclpy's destroy_node waits until nothing uses the node's handles; with the events executor
-    it waited for ever now and then (about 1 stop in 50 graph runs), and the hard deadline then
-    ended the process as if it had crashed. The node's own last work (`finish`) ran before.
+    it waited for ever now and then (about 1 stop in 50 graph runs), and a hard deadline then
+    ended the process as if it had crashed. The executor goes before the node (destroying a
+    node its executor still holds spun forever once).
     """
-    teardown = threading.Thread(target=node.destroy_node, daemon=True)
+    def tear_down() -> None:
+        if executor is not None:
+            executor.shutdown(timeout_sec=TEARDOWN_DEADLINE_S / 2)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    teardown = threading.Thread(target=tear_down, daemon=True)
     teardown.start()
     teardown.join(TEARDOWN_DEADLINE_S)
     if teardown.is_alive():
-        sys.stderr.write(f'{node.get_name()}: rclpy did not destroy the node within {TEARDOWN_DEADLINE_S} s; '
-                         'exiting without it\n')
+        name = node.get_name() if node is not None else 'node'
+        sys.stderr.write(f'{name}: rclpy did not shut down within {TEARDOWN_DEADLINE_S} s; exiting without it\n')
         sys.stderr.flush()
         sys.stdout.flush()
         os._exit(0)
