@@ -22,9 +22,9 @@ HOLD_S = 2.0
 
 SCENARIO = """
 name: pause_and_go
-bounds: [-10, -15, 55, 15]
+bounds: [-10, -15, 40, 15]
 start: [0.0, 0.0, 0.0]
-goal: [45.0, 0.0, 0.0]
+goal: [30.0, 0.0, 0.0]
 goal_tolerance: 1.0
 time_limit: 90.0
 obstacles:

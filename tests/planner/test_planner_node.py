@@ -1,43 +1,20 @@
 """The planner node in a real graph.
 
-Sim (ground-truth obstacles), mpc_controller and neural_dubins_planner drive past an obstacle on
-the start-goal line to the goal; and the node's answers to a goal inside an obstacle.
+The node's answers to a goal inside an obstacle and to an odometry jump. Its drive to the goal,
+and its plan's contract on the way, are in tests/sim/test_realistic_graph.py and the demo's test.
 """
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path
-from std_msgs.msg import String
 
-from nmpcb_common.msgconv import stamp_to_seconds, yaw_to_quaternion
-from nmpcb_common.node import LATCHED_QOS
-from nmpcb_evaluation.testing import AROUND_THE_ROCK, TEST_CONTROLLER_PARAMS, Graph
+from nmpcb_common.msgconv import yaw_to_quaternion
+from nmpcb_evaluation.testing import AROUND_THE_ROCK, Graph
 
 
 def _diagnostic(msg, key):
     values = {kv.key: kv.value for status in msg.status for kv in status.values}
     return values.get(key)
-
-
-def test_drives_around_an_obstacle_on_the_line_to_the_goal(tmp_path):
-    scenario = tmp_path / 'around_the_rock.yaml'
-    scenario.write_text(AROUND_THE_ROCK)
-    with Graph() as graph:
-        graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
-                    params={'scenario': str(scenario), 'publish_ground_truth_obstacles': True})
-        graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
-        graph.start('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node',
-                    params={'goal': [36.0, 0.0, 0.0]})
-        plan = graph.wait_for('plan', Path, lambda m: len(m.poses) > 1, timeout=30)
-        assert plan.header.frame_id == 'odom'
-        times = [stamp_to_seconds(p.header.stamp) for p in plan.poses]
-        assert np.all(np.diff(times) > 0)
-        graph.wait_for('plan/target', PoseStamped, timeout=5)
-        status = graph.wait_for('sim/status', String, lambda m: m.data != 'running', timeout=60,
-                                qos=LATCHED_QOS)
-        assert status.data == 'goal_reached'          # a contact would have ended it as 'collision'
-        # Past the goal the plan holds: one pose.
-        graph.wait_for('plan', Path, lambda m: len(m.poses) == 1, timeout=5)
 
 
 def test_goal_inside_an_obstacle_is_refused(tmp_path):

@@ -2,12 +2,16 @@
 
 Perception, planner and controller get what a real car gives them: noisy, mis-mounted scans
 with dropouts and mixed pixels, stamps off, drifting odometry, a lagging speed and late commands.
+The planner node's plan keeps its contract on the way: in the odom frame, stamped forward in
+time, with its target, and one pose (hold) past the goal.
 """
 import numpy as np
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
 from nmpcb_common.config import profile_path
+from nmpcb_common.msgconv import stamp_to_seconds
 from nmpcb_common.node import LATCHED_QOS
 from nmpcb_evaluation.testing import AROUND_THE_ROCK, TEST_CONTROLLER_PARAMS, Graph
 
@@ -30,9 +34,14 @@ def test_the_stack_drives_past_an_obstacle_to_the_goal_under_the_realistic_profi
         graph.start('scan_to_polygons', 'nmpcb_perception.perception_node')
         graph.start('neural_dubins_planner', 'nmpcb_planner.neural_dubins_node')
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
+        plan = graph.wait_for('plan', Path, lambda m: len(m.poses) > 1, timeout=30)
+        assert plan.header.frame_id == 'odom'
+        assert np.all(np.diff([stamp_to_seconds(p.header.stamp) for p in plan.poses]) > 0)
+        graph.wait_for('plan/target', PoseStamped, timeout=5)
         status = graph.wait_for('sim/status', String, lambda m: m.data != 'running', timeout=120,
                                 qos=LATCHED_QOS)
         assert status.data == 'goal_reached'          # a contact would have ended it as 'collision'
+        graph.wait_for('plan', Path, lambda m: len(m.poses) == 1, timeout=5)
         odom = graph.messages('odom', Odometry)[-1]
         truth = graph.messages('sim/ground_truth_odom', Odometry)[-1]
     start = np.zeros(2)

@@ -45,7 +45,9 @@ LAUNCHER_EXIT_S = 40.0
 # Linux's ephemeral range, where another socket may hold them.
 FIRST_DOMAIN, DOMAINS = 80, 20
 # A killed launcher's children and its recorder's bag: tests/bringup/test_launcher.py.
-QUICK_CYCLES = (('sigint', 'flushing'), ('sigterm', 'driving'), ('sigkill_node', 'startup'))
+# SIGINT and SIGTERM take one path in the launcher and the nodes (STOP_SIGNALS): --quick sends one of
+# them while the bag flushes and kills a node at start-up; the full bench takes every way at every moment.
+QUICK_CYCLES = (('sigint', 'flushing'), ('sigkill_node', 'startup'))
 
 
 def cycle_plan(runs: int, seed: int) -> List[tuple]:
