@@ -228,6 +228,7 @@ mpc_controller:
     control_rate: 10.0                  # Hz; the OCP step dt should be 1 / control_rate
     step_on_obstacles: true             # step as soon as a new obstacle set arrives (scan-synchronised); the timer steps only when none came for obstacles_timeout
     obstacles_timeout: 0.12             # s, with step_on_obstacles: the timer steps when no obstacle set came for this long (over one control period)
+    obstacles_max_age: 0.5              # s, no obstacle set came for this long, or none yet (perception silent or rejecting every scan): brake
     odom_timeout: 0.3                   # s; older odometry -> brake
     tracks_timeout: 0.3                 # s; obstacles/tracks older than this (or with no stamp near the obstacles') -> every obstacle taken as static, counted tracks_stale
     command_latency: 0.02               # s; from the timer to the command taking effect (compute + transport); the state is predicted to then

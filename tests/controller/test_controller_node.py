@@ -67,15 +67,21 @@ def test_drives_past_an_obstacle_to_the_goal_without_contact(tmp_path):
         assert status.data == 'goal_reached'          # a contact would have ended it as 'collision'
 
 
-def test_brakes_when_odometry_stops():
+def test_brakes_when_odometry_or_obstacle_sets_stop():
+    from visualization_msgs.msg import MarkerArray
+
+    from nmpcb_common.marker_cdr import encode_obstacles
+    from nmpcb_common.node import LATEST_QOS
+
     with Graph(domain_id=82) as graph:
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         odom_pub = graph.publisher('odom', Odometry)
         plan_pub = graph.publisher('plan', Path)
-        feeding = {'on': True, 'x': 0.0}
+        obstacles_pub = graph.publisher('obstacles', MarkerArray, LATEST_QOS)
+        feeding = {'odom': True, 'obstacles': True, 'x': 0.0}
 
         def feed():
-            if feeding['on']:
+            if feeding['odom']:
                 msg = Odometry()
                 msg.header.frame_id, msg.child_frame_id = 'odom', 'base_link'
                 msg.pose.pose.position.x = feeding['x']
@@ -84,16 +90,21 @@ def test_brakes_when_odometry_stops():
                 odom_pub.publish(msg)
                 feeding['x'] += 0.1
         graph.node.create_timer(0.05, feed)
+        # An empty world, as perception would say it every scan.
+        graph.node.create_timer(0.1, lambda: feeding['obstacles'] and obstacles_pub.publish(
+            encode_obstacles([], 0, 0, 'odom')))
         graph.wait_for('cmd_vel', TwistStamped, timeout=30)
         plan_pub.publish(straight_plan(graph, 0.0, 60.0, speed=2.0))
-        graph.wait_for('cmd_vel', TwistStamped, lambda m: m.twist.linear.x > 1.0, timeout=10)
-        feeding['on'] = False
-        stopped_feeding = time.monotonic()
-        graph.wait_for('cmd_vel', TwistStamped, lambda m: m.twist.linear.x == 0.0, timeout=2.0)
-        assert time.monotonic() - stopped_feeding < 0.3 + 0.1 + 0.25   # timeout + one period + slack
-        # And it stays braked while odometry is missing.
-        later = graph.wait_for('cmd_vel', TwistStamped, timeout=2.0)
-        assert later.twist.linear.x == 0.0 and later.header.frame_id == 'base_link'
+        for source, timeout in (('obstacles', 0.5), ('odom', 0.3)):     # obstacles_max_age, odom_timeout
+            graph.wait_for('cmd_vel', TwistStamped, lambda m: m.twist.linear.x > 1.0, timeout=10)
+            feeding[source] = False
+            stopped_feeding = time.monotonic()
+            graph.wait_for('cmd_vel', TwistStamped, lambda m: m.twist.linear.x == 0.0, timeout=2.0)
+            assert time.monotonic() - stopped_feeding < timeout + 0.12 + 0.25, source   # + the timer's + slack
+            # And it stays braked while they are missing.
+            later = graph.wait_for('cmd_vel', TwistStamped, timeout=2.0)
+            assert later.twist.linear.x == 0.0 and later.header.frame_id == 'base_link'
+            feeding[source] = True
 
 
 def test_damaged_and_unusable_obstacle_sets_are_counted():

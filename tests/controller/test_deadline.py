@@ -61,6 +61,7 @@ def test_the_node_commands_a_stop_with_the_steering_held_in_place_of_a_step_past
     node._commanded_steer = 0.3      # what the car steers with when the step hangs
     node.controller.step = lambda *args, **kwargs: release.wait(2.0)
     node.inputs.state, node.inputs.state_time = np.array([0.0, 0.0, 2.0, 0.0]), node.inputs.now()
+    node.inputs.obstacles_time = node.inputs.now()      # an (empty) obstacle set has just come
     xs = np.arange(0.0, 20.0, 0.5)
     node._plan = Plan.along(np.column_stack([xs, 0 * xs, 0 * xs]), xs, 2.0, t0=node.inputs.now())
     started = time.monotonic()

@@ -49,6 +49,7 @@ class PlanningInputs:
         self.polygons: list = []
         self.ids: list = []
         self.obstacles_stamp: Optional[Tuple[int, int]] = None     # (sec, nanosec), the scan's
+        self.obstacles_time = -math.inf                            # when the set came (this node's clock)
         self.tracks: Optional[ObstacleTracks] = None
         self.goal: Optional[np.ndarray] = None
         self._intake: Optional[Intake] = None
@@ -110,6 +111,10 @@ class PlanningInputs:
     def odom_age(self) -> float:
         return self.now() - self.state_time
 
+    def obstacles_age(self) -> float:
+        """Seconds since the latest obstacle set came (inf before the first)."""
+        return self.now() - self.obstacles_time
+
     def destroy(self) -> None:
         if self._intake is not None:
             self._intake.destroy()
@@ -123,7 +128,7 @@ class PlanningInputs:
         if obstacles.rejected:
             self._diag.count('obstacles_rejected', obstacles.rejected)
         self.ids = [i for i, _ in obstacles.polygons]
-        self.obstacles_stamp = obstacles.stamp
+        self.obstacles_stamp, self.obstacles_time = obstacles.stamp, self.now()
         self.polygons = [poly for _, poly in obstacles.polygons]
         if self._after_obstacles is not None:
             self._after_obstacles()

@@ -53,6 +53,8 @@ class ControllerNodeParams:
                                      'for this long (a late or lost scan); over one control period, so that the '
                                      'timer never takes the steps from the scans')
     odom_timeout: float = param(0.3, 's', 'odometry older than this: brake')
+    obstacles_max_age: float = param(0.5, 's', 'no obstacle set came for this long, or none yet (perception silent or '
+                                     'rejecting every scan): brake, counted obstacles_stale')
     tracks_timeout: float = param(0.3, 's', 'obstacles/tracks older than this, or none with the obstacles\' stamp: '
                                   'every obstacle is taken as static (counted tracks_stale, tracks_missing)')
     command_latency: float = param(0.02, 's',
@@ -71,12 +73,13 @@ class ControllerNodeParams:
 
     def __post_init__(self):
         if not (self.control_rate > 0 and self.odom_timeout > 0 and self.goal_tolerance >= 0
+                and self.obstacles_max_age > self.obstacles_timeout
                 and 0 <= self.command_latency < 1.0 / self.control_rate
                 and 0 < self.step_timeout < 1.0 / self.control_rate
                 and self.obstacles_timeout > 1.0 / self.control_rate and self.tracks_timeout > 0):
             raise ValueError('control_rate, odom_timeout and tracks_timeout must be positive, goal_tolerance >= 0, '
                              'command_latency in [0, 1 / control_rate), step_timeout in (0, 1 / control_rate), '
-                             'obstacles_timeout > 1 / control_rate')
+                             'obstacles_max_age > obstacles_timeout > 1 / control_rate')
 
 
 PARAMETERS = (('', ControllerNodeParams), ('', MpcParams), ('vehicle.', VehicleParams))
@@ -223,6 +226,9 @@ class ControllerNode(LifecycleNode):
             return
         if self._plan is None:
             self._brake('no_plan')
+            return
+        if self.inputs.obstacles_age() > self.p.obstacles_max_age:
+            self._brake('obstacles_stale')
             return
         state = self.inputs.state
         if np.hypot(*(self._plan.end[:2] - state[:2])) <= self.p.goal_tolerance:

@@ -59,14 +59,22 @@ class SimulatedPerception:
                  perturbation: PerturbationParams = PerturbationParams()):
         self.lidar = Lidar(lidar, np.random.default_rng(seed), perturbation)
         self.core = ScanToPolygons(perception)
+        self.rejected: Counter = Counter()           # scans perception did not use, by reason
+        self._last: Tuple[list, list, ObstacleMotion] = ([], [], ObstacleMotion(np.zeros((0, 2)), np.zeros(0), 0.0))
 
     def __call__(self, sim: Simulator) -> Tuple[list, list, ObstacleMotion]:
         x, y, _, theta = sim.odometry
         self.core.add_odometry(sim.time, x, y, theta)
         scan = self.lidar.scan_data(sim.state[[0, 1, 3]], sim.obstacles, sim.time)
         result = self.core.process(scan)
+        if result.rejected is not None:
+            # The node publishes nothing for it: its readers keep the set they have.
+            self.rejected[result.rejected] += 1
+            return self._last
         ids = [o.id for o in result.obstacles]
-        return [o.polygon for o in result.obstacles], ids, ObstacleMotion.of_tracks(result.tracks, ids, scan.stamp)
+        self._last = ([o.polygon for o in result.obstacles], ids, ObstacleMotion.of_tracks(result.tracks, ids,
+                                                                                           scan.stamp))
+        return self._last
 
 
 def true_motion(sim: Simulator) -> ObstacleMotion:
