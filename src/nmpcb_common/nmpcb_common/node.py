@@ -285,18 +285,21 @@ def _tear_down_or_exit(executor, node) -> None:
     ended the process as if it had crashed. The executor goes before the node (destroying a
     node its executor still holds spun forever once).
     """
+    if node is None:            # it was never made: the error that stopped it is the exit's to report
+        rclpy.try_shutdown()
+        return
+
     def tear_down() -> None:
         if executor is not None:
             executor.shutdown(timeout_sec=TEARDOWN_DEADLINE_S / 2)
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
     teardown = threading.Thread(target=tear_down, daemon=True)
     teardown.start()
     teardown.join(TEARDOWN_DEADLINE_S)
     if teardown.is_alive():
-        name = node.get_name() if node is not None else 'node'
-        sys.stderr.write(f'{name}: rclpy did not shut down within {TEARDOWN_DEADLINE_S} s; exiting without it\n')
+        sys.stderr.write(f'{node.get_name()}: rclpy did not shut down within {TEARDOWN_DEADLINE_S} s; '
+                         'exiting without it\n')
         sys.stderr.flush()
         sys.stdout.flush()
         os._exit(0)
