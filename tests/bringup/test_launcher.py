@@ -105,3 +105,13 @@ def test_the_parent_death_signal_again_and_again_still_lets_the_recorder_close_i
         recorder.wait(10)
     assert next(bag.glob('*.mcap')).read_bytes().endswith(MCAP_MAGIC)
     assert read_bag(bag).startswith('ok'), read_bag(bag)
+
+
+def test_a_stop_signal_while_the_graph_stops_is_kept_not_lost():
+    # A bench's SIGTERM that lands while a finished run's graph stops ends the bench after it.
+    with ProcessGroup(ros_environment(), output=io.StringIO()) as group, group.stopped_by_signals():
+        assert not group.signalled
+        group._stopping = True              # the stop of a run that ended has begun
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.2)                     # the handler runs: no KeyboardInterrupt now
+        assert group.signalled

@@ -276,6 +276,7 @@ def run_scenario(run: GraphRun) -> dict:
                 interrupted = True
         died_early = group.dead()
         exit_codes = group.stop()
+        interrupted = interrupted or group.signalled
     if run.quiet:
         output.close()
     summary['controller_active_after_s'] = activation.active_after_s.get(CONTROLLER)

@@ -180,15 +180,21 @@ class ProcessGroup:
 
         Within the block the first signal raises KeyboardInterrupt, and the caller stops the
         graph. Signals once the stop has begun do not cut it short: its own deadlines end it,
-        and the recorder gets to close its bag.
+        and the recorder gets to close its bag; `signalled` keeps that one came (a run that was
+        ending anyway is still the last one a bench runs).
         """
         def stopping() -> bool:
-            if self._stopping or self._signalled:
-                print('already stopping the graph', file=sys.stderr)
-                return True
+            already = self._stopping or self._signalled
             self._signalled = True
-            return False
+            if already:
+                print('already stopping the graph', file=sys.stderr)
+            return already
         return interrupted_by_signals(ignore=stopping)
+
+    @property
+    def signalled(self) -> bool:
+        """Whether a stop signal came within `stopped_by_signals`."""
+        return self._signalled
 
     def signal(self, name: str, sig: int) -> None:
         proc = self.processes[name]
