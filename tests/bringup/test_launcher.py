@@ -111,7 +111,7 @@ def test_a_stop_signal_while_the_graph_stops_is_kept_not_lost():
     # A bench's SIGTERM that lands while a finished run's graph stops ends the bench after it.
     with ProcessGroup(ros_environment(), output=io.StringIO()) as group, group.stopped_by_signals():
         assert not group.signalled
-        group._stopping = True              # the stop of a run that ended has begun
+        group.stop()                        # a run that ended: its graph stops
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(0.2)                     # the handler runs: no KeyboardInterrupt now
         assert group.signalled

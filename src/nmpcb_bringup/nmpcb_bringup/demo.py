@@ -242,7 +242,6 @@ def run_scenario(run: GraphRun) -> dict:
                      'nodes': [s.name for s in specs], 'output': str(out)}
     monitor = StatusMonitor(int(env['ROS_DOMAIN_ID']))
     activation = Activation(monitor, managed, [s.name for s in specs])
-    interrupted = False
     # (wall time, each node's CPU seconds) when the car first moved.
     driving: Optional[Tuple[float, Dict[str, Optional[float]]]] = None
     output = open(out / 'graph.log', 'w') if run.quiet else sys.stdout
@@ -263,20 +262,19 @@ def run_scenario(run: GraphRun) -> dict:
         try:
             group.wait(done, timeout=limit)
         except KeyboardInterrupt:
-            interrupted = True
+            pass                # the group keeps that a signal came (`signalled`)
         ended = (time.monotonic(), _cpu_now(group))
         rss = {name: peak_rss_mb(proc.pid) for name, proc in group.processes.items()}
-        if with_sim and monitor.status in END_STATES and not interrupted:
+        if with_sim and monitor.status in END_STATES and not group.signalled:
             # The simulator's diagnostics of the end state: time, clearance, watchdog brakes.
             seen = monitor.sim_values_count
             try:
                 group.wait(lambda: monitor.sim_values_count > seen
                            and monitor.sim_values.get('outcome') == monitor.status, timeout=FINAL_DIAGNOSTICS_S)
             except KeyboardInterrupt:
-                interrupted = True
+                pass
         died_early = group.dead()
         exit_codes = group.stop()
-        interrupted = interrupted or group.signalled
     if run.quiet:
         output.close()
     summary['controller_active_after_s'] = activation.active_after_s.get(CONTROLLER)
@@ -301,7 +299,7 @@ def run_scenario(run: GraphRun) -> dict:
     if died_early:
         failed_nodes.update({n: c for n, c in died_early.items() if n not in failed_nodes and c != 0})
     summary.update({'exit_codes': exit_codes, 'crashed': failed_nodes, 'peak_rss_mb': rss,
-                    'graph_peak_rss_mb': sum(v for v in rss.values() if v), 'interrupted': interrupted})
+                    'graph_peak_rss_mb': sum(v for v in rss.values() if v), 'interrupted': group.signalled})
     if choice.record_dir is not None and choice.record_dir.exists():
         summary['check'] = _check_bag(choice.record_dir, choice.config, run.scenario, out, run.plots)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2))

@@ -59,7 +59,6 @@ class SimulatedPerception:
                  perturbation: PerturbationParams = PerturbationParams()):
         self.lidar = Lidar(lidar, np.random.default_rng(seed), perturbation)
         self.core = ScanToPolygons(perception)
-        self.rejected: Counter = Counter()           # scans perception did not use, by reason
         self._last: Tuple[list, list, ObstacleMotion] = ([], [], ObstacleMotion(np.zeros((0, 2)), np.zeros(0), 0.0))
 
     def __call__(self, sim: Simulator) -> Tuple[list, list, ObstacleMotion]:
@@ -69,7 +68,6 @@ class SimulatedPerception:
         result = self.core.process(scan)
         if result.rejected is not None:
             # The node publishes nothing for it: its readers keep the set they have.
-            self.rejected[result.rejected] += 1
             return self._last
         ids = [o.id for o in result.obstacles]
         self._last = ([o.polygon for o in result.obstacles], ids, ObstacleMotion.of_tracks(result.tracks, ids,
