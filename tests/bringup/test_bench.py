@@ -3,8 +3,10 @@
 The run resumes from its journal; the perception variant is of one run.
 """
 import json
+import signal
 
 from nmpcb_bringup import cli
+from nmpcb_bringup.launcher import interrupted_by_signals
 from nmpcb_evaluation.bench import tables
 from nmpcb_evaluation.bench.jobs import run_jobs
 
@@ -75,3 +77,14 @@ def test_quick_planner_bench_times_eager_and_torchscript_steps(capsys):
         for torchscript in (False, True):
             assert f'what={what}  torchscript={torchscript}' in out
     assert 'median_ms=nan' not in out
+
+
+def _dispositions(job):
+    return {name: str(signal.getsignal(getattr(signal, name))) for name in ('SIGINT', 'SIGTERM', 'SIGHUP')}
+
+
+def test_pool_workers_leave_the_stop_to_the_parent_and_end_on_its_terminate():
+    with interrupted_by_signals():
+        results = run_jobs([(1,), (2,)], _dispositions, 'test', processes=2)
+    for seen in results:
+        assert seen == {'SIGINT': str(signal.SIG_IGN), 'SIGTERM': str(signal.SIG_DFL), 'SIGHUP': str(signal.SIG_IGN)}

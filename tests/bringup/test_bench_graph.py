@@ -69,3 +69,18 @@ def test_the_summary_takes_the_least_clearance_to_walkers_from_the_runs_that_had
     summary = graph.summarise(runs)
     assert summary['moving_min_clearance_m'] == 0.6 and summary['min_clearance_m'] == 0.4
     assert graph.summarise(runs[1:2])['moving_min_clearance_m'] is None
+
+
+def test_the_runs_take_their_seeds_from_the_first_seed_on(monkeypatch):
+    from nmpcb_evaluation.bench import graph
+    monkeypatch.setattr(graph, 'run_scenario', _fake_graph('out_of_bounds'))
+    [row] = graph.run_bench(scenarios=2, first_seed=7, families=['line'])
+    assert row['first_seed'] == 7 and row['runs'] == 2
+    assert [run['seed'] for run in row['failed_runs']] == [7, 8]
+
+
+def test_a_negative_first_seed_is_refused(capsys):
+    from nmpcb_bringup import cli
+    with pytest.raises(SystemExit):
+        cli.main(['bench', 'graph', '--first-seed', '-1'])
+    assert 'a seed is a number from 0' in capsys.readouterr().err

@@ -120,6 +120,12 @@ def _cores(text: str) -> list:
         raise argparse.ArgumentTypeError(f'cores are a comma-separated list of numbers, got {text!r}')
 
 
+def _seed(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f'a seed is a number from 0, got {text!r}')
+    return int(text)
+
+
 def _print_rows(rows: list) -> None:
     for row in rows:
         print('  '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in row.items()))
@@ -134,7 +140,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     extra = {name: value for name, value in (('minutes', args.minutes), ('perception', args.perception),
                                              ('journal', args.journal), ('config', args.config),
                                              ('scale', args.scale), ('pairs', args.pairs),
-                                             ('scenarios', args.runs), ('families', args.families),
+                                             ('scenarios', args.runs), ('first_seed', args.first_seed),
+                                             ('families', args.families),
                                              ('cores', args.cores), ('profile', args.profile),
                                              ('cluster', args.cluster), ('keep_failed', args.keep_failed))
              if value}
@@ -270,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--runs', type=int,
                        help='controller, tables, graph: scenarios of each kind (default 20, 50, 50); '
                             'stops: start/stop cycles (default 50)')
+    bench.add_argument('--first-seed', type=_seed, metavar='N',
+                       help='tables, graph: the --runs seeds of each family start at N (default 0), '
+                            'for seeds nobody has looked at or a sweep split in parts')
     bench.add_argument('--families', nargs='+', metavar='FAMILY',
                        help='tables, graph: scenario families (square line line_large dense gap trap reverse_start, '
                             'with walkers: crossing square_dynamic; default: tables square line, graph all static)')

@@ -158,13 +158,14 @@ def summarise(runs: List[dict]) -> dict:
             'runs': len(runs)}
 
 
-def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Sequence[str]] = None,
-              cores: Optional[Sequence[int]] = None, journal: Optional[str] = None, config: str = 'sim_paper',
-              pairs: Optional[List[str]] = None, profile: Optional[str] = None, cluster: Optional[str] = None,
-              keep_failed: Optional[str] = None) -> list:
+def run_bench(quick: bool = False, scenarios: int = 50, first_seed: int = 0,
+              families: Optional[Sequence[str]] = None, cores: Optional[Sequence[int]] = None,
+              journal: Optional[str] = None, config: str = 'sim_paper', pairs: Optional[List[str]] = None,
+              profile: Optional[str] = None, cluster: Optional[str] = None, keep_failed: Optional[str] = None) -> list:
     """Rows per pair and family, runs one after another (each graph has the machine to itself).
 
-    `keep_failed`: a folder where each failed run's folder is kept (see `_run`).
+    `scenarios` seeds of each family from `first_seed`; `keep_failed`: a folder where each failed
+    run's folder is kept (see `_run`).
 
     With `cluster` (a Dask scheduler's address) the runs go to its workers instead, as many at
     once as it has worker processes.
@@ -177,7 +178,7 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
         unknown = [k for k in kinds if k not in FAMILIES]
         if unknown:
             raise ValueError(f'unknown family {unknown[0]!r}; families: {", ".join(FAMILIES)}')
-        cases = [(kind, seed) for seed in range(scenarios) for kind in kinds]
+        cases = [(kind, seed) for seed in range(first_seed, first_seed + scenarios) for kind in kinds]
     cores = tuple(cores or ())
     jobs = [with_profile((planner, controller, kind, seed, config, cores), profile)
             for planner, controller in chosen for kind, seed in cases]
@@ -189,7 +190,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, families: Optional[Seque
             subset = [r for r in runs if (r['planner'], r['controller'], r['scenario']) == (planner, controller, kind)]
             rows.append({'bench': 'graph', 'obstacles': 'perceived', 'config': config, 'profile': profile,
                          'planner': planner,
-                         'controller': controller, 'scenario': kind, 'cores': list(cores), **summarise(subset),
+                         'controller': controller, 'scenario': kind, 'first_seed': first_seed, 'cores': list(cores),
+                         **summarise(subset),
                          'failed_runs': [{k: r.get(k) for k in FAILED_RUN_KEYS} for r in subset if not r['success']]})
     return rows
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from contextlib import contextmanager
@@ -105,11 +106,23 @@ def _finishing(todo: List[Tuple[int, tuple]], worker: '_Indexed', processes: Opt
         # a lock another thread held, and hang in rclpy.init.
         yield map(worker, todo)
         return
-    pool = multiprocessing.get_context('fork').Pool(processes)
+    pool = multiprocessing.get_context('fork').Pool(processes, initializer=_parent_decides_the_stop)
     try:
         yield pool.imap_unordered(worker, todo)
     finally:
         pool.terminate()
+
+
+def _parent_decides_the_stop() -> None:
+    """In a pool worker: leave Ctrl-C and hang-ups to the parent, and let its terminate() end us.
+
+    A worker forked inside `interrupted_by_signals` inherits its Python handlers, which run only
+    when the worker's interpreter gets to them: one waiting for its next job never did, and the
+    parent's terminate() joined it for ever.
+    """
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 class _Indexed:

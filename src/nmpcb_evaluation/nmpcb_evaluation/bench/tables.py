@@ -185,11 +185,11 @@ def summarise(runs: List[dict]) -> dict:
             'runs': len(runs)}
 
 
-def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False,
+def run_bench(quick: bool = False, scenarios: int = 50, first_seed: int = 0, perception: bool = False,
               journal: Optional[str] = None, config: str = 'sim_paper', scale: float = 1.0,
               pairs: Optional[List[str]] = None, families: Optional[List[str]] = None,
               profile: Optional[str] = None, cluster: Optional[str] = None) -> list:
-    """Rows per pair and scenario kind.
+    """Rows per pair and scenario kind, over `scenarios` seeds of each from `first_seed`.
 
     With `perception` the obstacles reach planner and controller through simulated scans and
     the perception core instead of being known; the car and every node's settings from
@@ -209,7 +209,8 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
         raise ValueError(f"unknown pair {'+'.join(unknown[0])}; pairs: {', '.join('+'.join(p) for p in PAIRS)}")
     chosen = [p for p in chosen if planner_available(p[0])]
     jobs = [with_profile((planner, controller, kind, seed, perception, config, scale), profile)
-            for planner, controller in chosen for kind in kinds for seed in range(count)]
+            for planner, controller in chosen for kind in kinds
+            for seed in range(first_seed, first_seed + count)]
     runs = run_jobs(jobs, _run, 'bench tables' + (' (perception)' if perception else ''), journal=journal,
                     cluster=cluster)
     pairs = chosen
@@ -223,7 +224,7 @@ def run_bench(quick: bool = False, scenarios: int = 50, perception: bool = False
                          'config': config, 'scale': scale, 'profile': profile, 'planner': planner,
                          'controller': controller,
                          'solver': replace(Setup.of(config).mpc, **formulations.parameter_overrides(controller)).solver,
-                         'scenario': kind,
+                         'scenario': kind, 'first_seed': first_seed,
                          **summarise(subset),
                          'paper_success_rate': paper[0] if paper else None,
                          'paper_planner_ms': paper[1] if paper else None,
