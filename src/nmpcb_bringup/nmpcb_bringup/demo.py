@@ -18,8 +18,8 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -46,6 +46,15 @@ FINAL_DIAGNOSTICS_S = 2.0
 # 0.2-0.8 s without a single command in half the runs, 2-4 s after start-up (docs/benchmarks.md).
 # A car already driving then is braked by its watchdog.
 GRAPH_SETTLE_S = 4.0
+# A lifecycle call unanswered this long is followed up by asking the node's state: under load a
+# node's answer can be lost (rmw: "failed to send response (timeout)"), and the car would stand
+# for ever. Configuring may take 20 s and more (the controller's first OCP build after an
+# install), during which the state is asked again: so many unanswered calls in a row fail it.
+ANSWER_TIMEOUT_S = 5.0
+MAX_UNANSWERED = 12
+# The state each transition starts from and leads to.
+TRANSITION_STATES = {Transition.TRANSITION_CONFIGURE: (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_INACTIVE),
+                     Transition.TRANSITION_ACTIVATE: (State.PRIMARY_STATE_INACTIVE, State.PRIMARY_STATE_ACTIVE)}
 
 
 def default_run_dir() -> Path:
@@ -130,36 +139,28 @@ class Activation:
     The controller first, then the planner: the planner's watch for progress towards the goal
     runs from its activation, and a controller still building its solver (the first run after an
     install: 20 s and more) would make a car that never moved look stuck. Until then the
-    controller commands a stop every period (it is inactive).
+    controller commands a stop every period (it is inactive). A call whose answer does not come
+    within ANSWER_TIMEOUT_S is followed by get_state: the node already there counts as done, one
+    still where it started is asked again.
     """
 
     def __init__(self, monitor: StatusMonitor, managed: Sequence[str], nodes: Sequence[str]):
         self.monitor = monitor
         self.nodes = list(nodes)
-        self.clients = {name: monitor.node.create_client(ChangeState, f'{name}/change_state') for name in managed}
+        node = monitor.node
+        self.clients = {name: node.create_client(ChangeState, f'{name}/change_state') for name in managed}
+        self.state_clients = {name: node.create_client(GetState, f'{name}/get_state') for name in managed}
         self.transitions = [(name, Transition.TRANSITION_CONFIGURE) for name in managed] + \
                            [(name, Transition.TRANSITION_ACTIVATE) for name in managed]
-        self.pending = None
+        self.pending = None             # (client, future, when sent) of the call waiting for its answer
+        self.unanswered = 0             # calls in a row whose answer did not come
         self.started = time.monotonic()
         self.active_after_s: Dict[str, float] = {}      # each node's, once active
         self.failed = ''
 
     def poll(self) -> None:
-        if self.pending is not None:
-            if not self.pending.done():
-                return
-            response = self.pending.result()
-            self.pending = None
-            name, transition = self.transitions[0]
-            if response is None or not response.success:
-                step = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
-                self.failed = f'{name} refused to {step} (its log says why); the car stays stopped'
-                print(f'nmpcb: {self.failed}', file=sys.stderr)
-                self.transitions.clear()
-                return
-            self.transitions.pop(0)
-            if transition == Transition.TRANSITION_ACTIVATE:
-                self.active_after_s[name] = time.monotonic() - self.started
+        if self.pending is not None and not self._answered():
+            return
         if not self.transitions:
             return
         name, transition = self.transitions[0]
@@ -169,7 +170,48 @@ class Activation:
             return
         request = ChangeState.Request()
         request.transition.id = transition
-        self.pending = self.clients[name].call_async(request)
+        self._send(self.clients[name], request)
+
+    def _send(self, client, request) -> None:
+        self.pending = (client, client.call_async(request), time.monotonic())
+
+    def _answered(self) -> bool:
+        """Take the pending call's answer, or follow it up when it is late; whether the next transition may go."""
+        client, future, sent = self.pending
+        name, transition = self.transitions[0]
+        if not future.done():
+            if time.monotonic() - sent < ANSWER_TIMEOUT_S:
+                return False
+            client.remove_pending_request(future)
+            self.unanswered += 1
+            if self.unanswered >= MAX_UNANSWERED:
+                self._fail(f'{name} did not answer {self.unanswered} lifecycle calls in a row; the car stays stopped')
+            else:
+                self._send(self.state_clients[name], GetState.Request())
+            return False
+        self.pending, self.unanswered = None, 0
+        response = future.result()
+        start, end = TRANSITION_STATES[transition]
+        if isinstance(response, GetState.Response):
+            state = response.current_state.id
+            if state == start:
+                return True                         # the call never reached it: ask again
+            if state != end:
+                self._send(self.state_clients[name], GetState.Request())   # still on its way
+                return False
+        elif response is None or not response.success:
+            step = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
+            self._fail(f'{name} refused to {step} (its log says why); the car stays stopped')
+            return False
+        self.transitions.pop(0)
+        if transition == Transition.TRANSITION_ACTIVATE:
+            self.active_after_s[name] = time.monotonic() - self.started
+        return True
+
+    def _fail(self, why: str) -> None:
+        self.failed, self.pending = why, None
+        print(f'nmpcb: {why}', file=sys.stderr)
+        self.transitions.clear()
 
 
 def _prepare_scenario(spec: str, seed: int, out: Path) -> tuple:
