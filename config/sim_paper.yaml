@@ -117,6 +117,7 @@ neural_dubins_planner:
     planner.max_detour: 1.5        # a plan longer than this times the straight distance is a loop: rejected
     planner.goal_distance: 0.0     # m, plan to the goal itself within this distance; 0 = the model's lookahead
     planner.goal_tolerance: 1.0    # m, within this distance the goal is reached and the plan holds
+    planner.approach_tolerance: 0.5 # m, where the goal needs a loop, a plan along one turn to within this of it instead of backing out to turn (< goal_tolerance; 0: never)
     planner.threads: 1             # torch CPU threads
     planner.torchscript: false     # run the network's encoders (reference path, grid) compiled to TorchScript; the per-step decoder tick runs in numpy either way
     planner.recovery.enabled: true                # detect deadlocks and recover from them (off: the planner alone)
@@ -156,6 +157,7 @@ dubins_planner:
     planner.max_detour: 1.5        # unused by the baseline
     planner.goal_distance: 0.0     # unused by the baseline (it always plans to the goal)
     planner.goal_tolerance: 1.0    # m, within this distance the goal is reached and the plan holds
+    planner.approach_tolerance: 0.5 # unused by the baseline (it drives the loop)
     planner.threads: 1             # unused by the baseline
     planner.torchscript: false     # unused by the baseline
     planner.recovery.enabled: false               # off: the obstacle-unaware baseline stays so

@@ -9,6 +9,7 @@ from nmpcb_planner.dubins import (
     dubins_poses,
     shortest_path,
     turn_and_straight,
+    turn_nearest,
 )
 
 
@@ -120,6 +121,29 @@ def test_turn_and_straight_beside_the_car_turns_the_other_way():
     assert path.word == 'RSR' and path.segments[0] > np.pi * 2.0
     assert turn_and_straight([0.0, 0.0, 0.0], [5.0, 0.0], 2.0).length == pytest.approx(5.0)
 
+
+
+def test_turn_nearest_ends_on_a_turning_circle_where_it_passes_nearest_the_point():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        start, point, radius = rng.uniform(-10, 10, 3), rng.uniform(-10, 10, 2), rng.uniform(0.5, 4.0)
+        path, miss = turn_nearest(start, point, radius)
+        assert path.segments[1:] == (0.0, 0.0) and 0.0 <= path.length < 2 * np.pi * radius
+        poses = path.poses_at(np.linspace(0.0, path.length, 400))
+        end = poses[-1]
+        assert np.hypot(*(end[:2] - point)) == pytest.approx(miss, abs=1e-6)
+        # No pose of the turn comes nearer the point, and the other turn's circle passes no nearer.
+        assert np.hypot(*(poses[:, :2] - point).T).min() >= miss - 1e-3 * radius
+        normal = np.array([-np.sin(start[2]), np.cos(start[2])])
+        assert miss == pytest.approx(min(abs(np.hypot(*(point - start[:2] - side * radius * normal)) - radius)
+                                         for side in (1.0, -1.0)))
+
+
+def test_turn_nearest_to_a_point_inside_the_left_circle_turns_left_to_it():
+    # Car at the origin facing +x, radius 2: (2, 2.3) lies 0.02 m outside the left circle's rim at (2, 2).
+    path, miss = turn_nearest([0.0, 0.0, 0.0], [2.0, 2.3], 2.0)
+    assert path.word == 'LSL' and miss == pytest.approx(np.hypot(2.0, 0.3) - 2.0)
+    assert path.length == pytest.approx(2.0 * (np.pi / 2 + np.arctan2(0.3, 2.0)))
 
 
 @pytest.mark.parametrize('word, segments, back', [

@@ -91,6 +91,57 @@ def test_obstacle_unaware_baseline_goes_straight_to_the_goal():
     assert ref.source == 'goal' and np.allclose(ref.plan.poses[:, 1], 0.0) and np.allclose(ref.plan.poses[-1], GOAL)
 
 
+def _inside_the_left_turning_circle(planner, depth):
+    """Return a state [x, y, v, theta] heading +x, and its left turning circle's centre.
+
+    The circle holds GOAL `depth` inside its rim, 1.2 rad round it: every Dubins path to the goal
+    loops from there.
+    """
+    bearing = -np.pi / 2 + 1.2
+    centre = GOAL[:2] - (planner.radius - depth) * np.array([np.cos(bearing), np.sin(bearing)])
+    car = centre - (0.0, planner.radius)
+    return np.array([car[0], car[1], 2.0, 0.0]), centre
+
+
+@pytest.mark.parametrize('approach_tolerance, blocked', [(0.5, False), (0.0, False), (0.5, True)])
+def test_a_goal_just_inside_a_turning_circle_is_passed_near_along_one_turn(untrained_model, approach_tolerance,
+                                                                           blocked):
+    planner = NeuralDubinsPlanner(PlannerParams(model_path=str(untrained_model), approach_tolerance=approach_tolerance),
+                                  VehicleParams())
+    state, centre = _inside_the_left_turning_circle(planner, 0.3)
+    radius = planner.radius
+    # An obstacle on the turn, half way round it, blocks the way ahead from backing out too: the loop.
+    half_way = centre + radius * np.array([np.cos(-np.pi / 2 + 0.6), np.sin(-np.pi / 2 + 0.6)])
+    ref = planner.plan(state, GOAL, [Circle(half_way, 0.5)] if blocked else [], 0.0)
+    miss = np.hypot(*(ref.plan.poses[-1, :2] - GOAL[:2]))
+    length = np.hypot(*np.diff(ref.plan.poses[:, :2], axis=0).T).sum()
+    if blocked:
+        assert ref.source == 'goal' and miss < 1e-6 and length > 2 * np.pi * radius
+    elif approach_tolerance:
+        assert ref.source == 'goal' and miss == pytest.approx(0.3, abs=1e-6) and length < 1.2 * radius + 0.25
+    else:
+        assert ref.source == 'goal_reverse'
+
+
+def test_a_goal_deep_inside_a_turning_circle_is_reached_by_backing_out_first(untrained_model):
+    planner = _planner(untrained_model)
+    state, _ = _inside_the_left_turning_circle(planner, 2.0)
+    ref = planner.plan(state, GOAL, [], 0.0)
+    assert ref.source == 'goal_reverse' and np.all(ref.plan.speeds <= 0.0)
+    assert np.allclose(ref.plan.poses[:, 2], 0.0) and np.all(np.diff(ref.plan.poses[:, 0]) < 0)
+    # From where the plan ends, the goal needs no loop.
+    stop = np.array([ref.target[0], ref.target[1], 0.0])
+    path, _ = planner._loop_free_path(stop, GOAL)
+    assert path is not None
+    ahead = planner.plan(np.array([*stop[:2], 0.0, 0.0]), GOAL, [], 1.0)
+    assert ahead.source == 'goal'
+    assert np.hypot(*(ahead.plan.poses[-1, :2] - GOAL[:2])) <= planner.params.approach_tolerance
+    # Nothing clear behind: the loop.
+    walled = planner.plan(state, GOAL, [Circle(state[:2] - (3.0, 0.0), 1.5)], 2.0)
+    loop = np.hypot(*np.diff(walled.plan.poses[:, :2], axis=0).T).sum()
+    assert walled.source == 'goal' and loop > 2 * np.pi * planner.radius
+
+
 def test_shipped_model_scales_to_the_small_car():
     """The scene frame makes the 1/10 problem the same numbers.
 

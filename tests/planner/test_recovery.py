@@ -327,3 +327,18 @@ def test_a_perceived_boxed_goal_is_given_up_once_the_car_has_been_round_the_box(
                              perception=SimulatedPerception(setup.lidar, setup.perception))
     assert record.outcome == 'goal_unreachable', record.outcome
     assert abs(record.trajectory[-1, 2]) < 0.05 and record.min_clearance > 0.0
+
+
+@pytest.mark.slow
+def test_a_goal_inside_the_turning_circle_is_reached_by_backing_out_first_not_by_a_loop():
+    planner, controller = _stack()
+    radius = planner.radius
+    bearing = -np.pi / 2 + 1.2
+    goal = np.array([0.0, radius]) + (radius - 2.0) * np.array([np.cos(bearing), np.sin(bearing)])
+    scenario = replace(deadlock_scenario([], 'beside'), goal=np.array([*goal, 0.0]), time_limit=40.0)
+    record = run_closed_loop(scenario, CAR, controller, planner, sim_params=Setup.of('sim_paper').sim)
+    assert record.outcome == 'goal_reached', record.outcome
+    assert np.min(record.trajectory[:, 2]) < -0.3                      # it backed out
+    # A loop of two turning radii beside the car would have taken it that far.
+    extent = np.max(np.abs(record.trajectory[:, :2] - record.trajectory[0, :2]), axis=0)
+    assert np.all(extent < radius), extent

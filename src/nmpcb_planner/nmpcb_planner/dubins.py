@@ -182,6 +182,26 @@ def turn_and_straight(start, point, radius: float) -> DubinsPath:
     return best
 
 
+def turn_nearest(start, point, radius: float) -> Tuple[DubinsPath, float]:
+    """Return the one-turn path to the point of a turning circle nearest `point`, and how far from `point` it ends.
+
+    Of the two circles, the one that ends nearer. For a point inside a turning circle, which no
+    turn and straight reaches (`turn_and_straight`): the car can pass near it without a loop.
+    """
+    start = np.asarray(start, dtype=float).reshape(3)
+    x, y, theta = start
+    best, best_miss = None, np.inf
+    for turn, word in ((1.0, 'LSL'), (-1.0, 'RSR')):
+        centre = np.array([x - turn * radius * np.sin(theta), y + turn * radius * np.cos(theta)])
+        offset = np.asarray(point, dtype=float)[:2] - centre
+        miss = abs(float(np.hypot(*offset)) - radius)
+        # The car sits on the circle at the bearing theta - turn * pi / 2 from its centre.
+        arc = _mod2pi(turn * (np.arctan2(offset[1], offset[0]) - theta) + np.pi / 2) * radius
+        if miss < best_miss:
+            best, best_miss = DubinsPath(start, radius, word, (arc, 0.0, 0.0)), miss
+    return best, best_miss
+
+
 def dubins_poses(start, goal, radius: float, step: float) -> Tuple[np.ndarray, np.ndarray]:
     """Poses (M, 3) and arc lengths (M,) of the shortest Dubins path, every `step` metres."""
     return shortest_path(start, goal, radius).sample(step)

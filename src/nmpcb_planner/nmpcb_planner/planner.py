@@ -35,7 +35,7 @@ from nmpcb_common.geometry import ConvexPolygon, Obstacle, clearance
 from nmpcb_common.params import param
 from nmpcb_common.plan import Plan
 from nmpcb_common.vehicle import VehicleParams
-from nmpcb_planner.dubins import shortest_path, turn_and_straight
+from nmpcb_planner.dubins import shortest_path, turn_and_straight, turn_nearest
 from nmpcb_planner.encoding import decode_target, reference_features
 from nmpcb_planner.grid import SceneFrame, rasterize
 from nmpcb_planner.model import DecoderTick, export_torchscript, load_checkpoint
@@ -57,6 +57,9 @@ class PlannerParams:
                                  "plan to the goal itself within this distance; 0 = the larger of the model's "
                                  'lookahead and two turning radii')
     goal_tolerance: float = param(1.0, 'm', 'within this distance the goal is reached and the plan holds')
+    approach_tolerance: float = param(0.5, 'm',
+                                      'where the goal needs a loop, a plan along one turn to within this of it '
+                                      'instead of backing out to turn (less than goal_tolerance; 0: never)')
     threads: int = param(1, '', 'torch CPU threads')
     recovery: RecoveryParams = RecoveryParams()
     torchscript: bool = param(False, '',
@@ -69,13 +72,15 @@ class PlannerParams:
                 raise ValueError(f'{name} must be positive')
         if self.target_clearance < 0 or self.goal_distance < 0 or self.threads < 1:
             raise ValueError('target_clearance and goal_distance must not be negative, threads >= 1')
+        if not 0 <= self.approach_tolerance < self.goal_tolerance:
+            raise ValueError('approach_tolerance must lie in [0, goal_tolerance)')
 
 
 @dataclass
 class PlannerResult:
     plan: Plan
     target: np.ndarray    # [x, y, theta] the plan ends at
-    source: str           # network | last_target | goal | hold | refused | reverse | route | unreachable
+    source: str           # network | last_target | goal | goal_reverse | hold | refused | reverse | route | unreachable
     fallback: str = ''    # why the network's target was not used ('' when it was)
 
 
@@ -195,7 +200,7 @@ class NeuralDubinsPlanner:
             return PlannerResult(recovering.plan, recovering.plan.end, recovering.source)
         if self.checkpoint is None or to_goal <= self._goal_distance():
             self.recovery.release(pose, goal, t)
-            return self._to(pose, goal, t, 'goal', stop=True)
+            return self._to_goal(pose, goal, known, t)
         target, path, fallback = self._predict(pose, obstacles, key)
         if not fallback:
             self.recovery.release(pose, goal, t)
@@ -208,7 +213,7 @@ class NeuralDubinsPlanner:
             path, target = self._usable(pose, self._last_target, obstacles)
             if path is not None:
                 return self._along(path, target, t, 'last_target', fallback=fallback)
-        to_goal = self._to(pose, goal, t, 'goal', stop=True, fallback=fallback)
+        to_goal = self._to_goal(pose, goal, known, t, fallback=fallback)
         round_blocked = self.recovery.round_blocked(pose, goal, to_goal.plan.poses, known, t)
         if round_blocked is not None:
             return PlannerResult(round_blocked.plan, round_blocked.plan.end, round_blocked.source, fallback)
@@ -313,16 +318,52 @@ class NeuralDubinsPlanner:
 
     # --- references -----------------------------------------------------------------------
 
-    def _to(self, pose, target, t, source, stop=False, fallback='') -> PlannerResult:
-        """Return the plan to `target`.
+    def _to_goal(self, pose, goal, obstacles, t, fallback='') -> PlannerResult:
+        """Return the plan to the goal.
 
-        It is at its heading where that needs no loop, else at the heading of the straight line
-        to it (the goal counts as reached by position alone).
+        It is at the goal's heading where that needs no loop, else at the heading of the straight
+        line to it (the goal counts as reached by position alone). Where both loop (the goal lies
+        inside a turning circle), the network's planner takes one turn to within
+        approach_tolerance of it, or backs straight out until it needs no loop (a three-point
+        turn), each where clear; only else the loop.
         """
-        path, reachable = self._loop_free_path(pose, target)
+        path, reachable = self._loop_free_path(pose, goal)
+        if path is None and self.checkpoint is not None:
+            path, reachable = self._approach(pose, goal, obstacles)
+            if path is None:
+                backing = self._back_to_turn(pose, goal, obstacles, t)
+                if backing is not None:
+                    return backing
         if path is None:
-            path, reachable = shortest_path(pose, target, self.radius), np.asarray(target, dtype=float)
-        return self._along(path, reachable, t, source, stop, fallback)
+            path, reachable = shortest_path(pose, goal, self.radius), np.asarray(goal, dtype=float)
+        return self._along(path, reachable, t, 'goal', stop=True, fallback=fallback)
+
+    def _approach(self, pose, goal, obstacles):
+        """Return (path, end) of one turn to within approach_tolerance of the goal, clear, no loop; else Nones."""
+        path, miss = turn_nearest(pose, goal[:2], self.radius)
+        limit = self.params.max_detour * max(float(np.hypot(*(goal[:2] - pose[:2]))), self.radius)
+        if miss > self.params.approach_tolerance or path.length > limit:
+            return None, None
+        poses, _ = path.sample(self.params.path_step)
+        if self.recovery.blocks(poses, obstacles):
+            return None, None
+        return path, poses[-1]
+
+    def _back_to_turn(self, pose, goal, obstacles, t) -> Optional[PlannerResult]:
+        """Return the plan backing straight out to where a clear way to the goal needs no loop; else None.
+
+        The plan runs goal_tolerance further (where clear): the controller holds the car within
+        its tolerance of a plan's end.
+        """
+        clear = self.recovery.clear_behind(pose, obstacles)
+        back = -np.array([np.cos(pose[2]), np.sin(pose[2])])
+        for s in np.arange(self.params.path_step, clear + 1e-9, self.params.path_step):
+            there = np.array([*(pose[:2] + s * back), pose[2]])
+            ahead = self._loop_free_path(there, goal)[0]
+            if ahead is not None and not self.recovery.blocks(ahead.sample(self.params.path_step)[0], obstacles):
+                plan = self.recovery.reverse_plan(pose, min(s + self.params.goal_tolerance, clear), t)
+                return PlannerResult(plan, plan.end, 'goal_reverse')
+        return None
 
     def _along(self, path, target, t, source, stop=False, fallback='') -> PlannerResult:
         poses, s = path.sample(self.params.path_step)

@@ -215,7 +215,7 @@ class Recovery:
             # to back may not keep the car backing out for ever.
             end = min(p.reverse_distance, self._reverse_length - self.goal_tolerance) - self.path_step
             if self.mode == REVERSE and backed < end and not self._stuck(-backed, t):
-                return RecoveryStep(REVERSE, self._reverse_plan(pose, self._reverse_length - backed, t))
+                return RecoveryStep(REVERSE, self.reverse_plan(pose, self._reverse_length - backed, t))
             if self.mode == REVERSE:
                 self._search_again(pose, goal, obstacles, distance, t)
         elif t - self._route_time >= p.route_replan_period and (
@@ -230,8 +230,7 @@ class Recovery:
         """Return a route round what blocks `way` (poses (M, 3) to the goal) to follow at once, else None."""
         p = self.params
         if (not (p.enabled and p.route_round_blocked_goal) or self.mode != NORMAL
-                or t - self._guide_time < p.route_replan_period
-                or _FootprintDiscs(self.vehicle, p.route_clearance, obstacles).clear(way)):
+                or t - self._guide_time < p.route_replan_period or not self.blocks(way, obstacles)):
             return None
         self._guide_time = t
         route = self._search(pose, goal, obstacles, drivable=True)
@@ -242,6 +241,10 @@ class Recovery:
         self.guiding = True
         self.blocked_ways += 1
         return RecoveryStep(ROUTE, self._route_plan(pose, t))
+
+    def blocks(self, way: np.ndarray, obstacles: Sequence[Obstacle]) -> bool:
+        """Whether the footprint along `way` (poses (M, 3)) comes within `route_clearance` of an obstacle."""
+        return not _FootprintDiscs(self.vehicle, self.params.route_clearance, obstacles).clear(way)
 
     def release(self, pose: np.ndarray, goal: np.ndarray, t: float) -> None:
         """End a route round a blocked way: the planner has a usable target again."""
@@ -258,7 +261,7 @@ class Recovery:
         if self._search(pose, goal, obstacles) is None:
             self.mode, self._route_time = UNREACHABLE, t
             return
-        self._reverse_from, self._reverse_length = pose.copy(), self._clear_behind(pose, obstacles)
+        self._reverse_from, self._reverse_length = pose.copy(), self.clear_behind(pose, obstacles)
         self.mode, self._next_look = REVERSE, 0.0
         self._restart_watch(0.0, t)         # backing out, progress is the way backed
 
@@ -289,7 +292,7 @@ class Recovery:
 
     # --- backing out ------------------------------------------------------------------------
 
-    def _clear_behind(self, pose: np.ndarray, obstacles) -> float:
+    def clear_behind(self, pose: np.ndarray, obstacles) -> float:
         """Return how far the car can back out along its axis, its footprint reverse_clearance clear (or no nearer).
 
         At most `reverse_distance` and the goal tolerance beyond, where the car is held.
@@ -311,7 +314,7 @@ class Recovery:
             clear = s
         return clear
 
-    def _reverse_plan(self, pose: np.ndarray, length: float, t: float) -> Plan:
+    def reverse_plan(self, pose: np.ndarray, length: float, t: float) -> Plan:
         s = np.arange(0.0, length + 1e-9, self.path_step)
         back = -np.array([np.cos(pose[2]), np.sin(pose[2])])
         poses = np.column_stack([pose[0] + s * back[0], pose[1] + s * back[1], np.full(len(s), pose[2])])
