@@ -157,6 +157,13 @@ def shortest_path(start, goal, radius: float) -> DubinsPath:
     return min(candidate_paths(start, goal, radius), key=lambda p: p.length)
 
 
+def _turning_circles(start: np.ndarray, radius: float):
+    """(turn: +1 left / -1 right, its one-turn word, the circle's centre) of the car's two turning circles."""
+    x, y, theta = start
+    for turn, word in ((1.0, 'LSL'), (-1.0, 'RSR')):
+        yield turn, word, np.array([x - turn * radius * np.sin(theta), y + turn * radius * np.cos(theta)])
+
+
 def turn_and_straight(start, point, radius: float) -> DubinsPath:
     """Return the shorter of the two paths of one turn and one straight from `start` to `point`.
 
@@ -165,10 +172,9 @@ def turn_and_straight(start, point, radius: float) -> DubinsPath:
     only at the car, so one side always has a way).
     """
     start = np.asarray(start, dtype=float).reshape(3)
-    x, y, theta = start
+    theta = start[2]
     best = None
-    for turn, word in ((1.0, 'LSL'), (-1.0, 'RSR')):
-        centre = np.array([x - turn * radius * np.sin(theta), y + turn * radius * np.cos(theta)])
+    for turn, word, centre in _turning_circles(start, radius):
         offset = np.asarray(point, dtype=float)[:2] - centre
         d = float(np.hypot(*offset))
         if d < radius:
@@ -189,10 +195,9 @@ def turn_nearest(start, point, radius: float) -> Tuple[DubinsPath, float]:
     turn and straight reaches (`turn_and_straight`): the car can pass near it without a loop.
     """
     start = np.asarray(start, dtype=float).reshape(3)
-    x, y, theta = start
+    theta = start[2]
     best, best_miss = None, np.inf
-    for turn, word in ((1.0, 'LSL'), (-1.0, 'RSR')):
-        centre = np.array([x - turn * radius * np.sin(theta), y + turn * radius * np.cos(theta)])
+    for turn, word, centre in _turning_circles(start, radius):
         offset = np.asarray(point, dtype=float)[:2] - centre
         miss = abs(float(np.hypot(*offset)) - radius)
         # The car sits on the circle at the bearing theta - turn * pi / 2 from its centre.

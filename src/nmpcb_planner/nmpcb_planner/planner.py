@@ -292,8 +292,7 @@ class NeuralDubinsPlanner:
         or along one turn and a straight to its position at whatever heading that arrives;
         (None, None) when all loop.
         """
-        distance = float(np.hypot(*(target[:2] - pose[:2])))
-        limit = self.params.max_detour * max(distance, self.radius)
+        limit = self._loop_length(pose, target)
         bearing = float(np.arctan2(target[1] - pose[1], target[0] - pose[0]))
         for candidate in (np.asarray(target, dtype=float), np.array([target[0], target[1], bearing])):
             path = shortest_path(pose, candidate, self.radius)
@@ -341,13 +340,18 @@ class NeuralDubinsPlanner:
     def _approach(self, pose, goal, obstacles):
         """Return (path, end) of one turn to within approach_tolerance of the goal, clear, no loop; else Nones."""
         path, miss = turn_nearest(pose, goal[:2], self.radius)
-        limit = self.params.max_detour * max(float(np.hypot(*(goal[:2] - pose[:2]))), self.radius)
-        if miss > self.params.approach_tolerance or path.length > limit:
+        if miss > self.params.approach_tolerance or path.length > self._loop_length(pose, goal) \
+                or not self._clear_way(path, obstacles):
             return None, None
-        poses, _ = path.sample(self.params.path_step)
-        if self.recovery.blocks(poses, obstacles):
-            return None, None
-        return path, poses[-1]
+        return path, path.poses_at(np.array([path.length]))[0]
+
+    def _loop_length(self, pose, target) -> float:
+        """Return the length beyond which a path to `target` is a loop: max_detour times the distance (or radius)."""
+        return self.params.max_detour * max(float(np.hypot(*(target[:2] - pose[:2]))), self.radius)
+
+    def _clear_way(self, path, obstacles) -> bool:
+        """Whether the footprint along `path` keeps the route clearance from the obstacles."""
+        return not self.recovery.blocks(path.sample(self.params.path_step)[0], obstacles)
 
     def _back_to_turn(self, pose, goal, obstacles, t) -> Optional[PlannerResult]:
         """Return the plan backing straight out to where a clear way to the goal needs no loop; else None.
@@ -360,7 +364,7 @@ class NeuralDubinsPlanner:
         for s in np.arange(self.params.path_step, clear + 1e-9, self.params.path_step):
             there = np.array([*(pose[:2] + s * back), pose[2]])
             ahead = self._loop_free_path(there, goal)[0]
-            if ahead is not None and not self.recovery.blocks(ahead.sample(self.params.path_step)[0], obstacles):
+            if ahead is not None and self._clear_way(ahead, obstacles):
                 plan = self.recovery.reverse_plan(pose, min(s + self.params.goal_tolerance, clear), t)
                 return PlannerResult(plan, plan.end, 'goal_reverse')
         return None
