@@ -30,6 +30,10 @@ def test_demo_drives_the_default_scenario_to_the_goal_and_checks_its_bag(tmp_pat
     assert set(summary['nodes']) >= {'ackermann_sim', 'scan_to_polygons', 'neural_dubins_planner',
                                      'mpc_controller', 'mcap_recorder'}
     assert summary['check']['passed'], summary['check']['failures']
+    # The kind car follows cmd_vel at once, and its odometry is the truth (nmpcb check identifies it).
+    response = summary['check']['speed_response']
+    assert response['dead_time_s'] <= 0.02 and response['time_constant_s'] <= 0.02
+    assert response['odometry_scale'] == pytest.approx(1.0, abs=0.005)
     assert (out / 'trajectory.png').is_file() and (out / 'computation_time.png').is_file()
     assert (out / 'bag' / 'metadata.yaml').is_file()
     assert all(mb and mb > 10 for mb in summary['peak_rss_mb'].values())

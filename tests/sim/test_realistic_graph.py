@@ -3,20 +3,26 @@
 Perception, planner and controller get what a real car gives them: noisy, mis-mounted scans
 with dropouts and mixed pixels, stamps off, drifting odometry, a lagging speed and late commands.
 The planner node's plan keeps its contract on the way: in the odom frame, stamped forward in
-time, with its target, and one pose (hold) past the goal.
+time, with its target, and one pose (hold) past the goal. The car's speed response, identified
+from the commands and odometry as a user would from a bag, is the profile's.
 """
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from std_msgs.msg import String
 
-from nmpcb_common.config import profile_path
+from nmpcb_bag.check import vehicle_from_config
+from nmpcb_common.config import config_path, profile_path
 from nmpcb_common.msgconv import stamp_to_seconds
 from nmpcb_common.node import LATCHED_QOS
+from nmpcb_common.response import identify
 from nmpcb_evaluation.testing import AROUND_THE_ROCK, TEST_CONTROLLER_PARAMS, Graph
 
-# realistic.yaml's perturbation.odom_scale_error: the odometry runs that much long.
+# realistic.yaml's perturbation.odom_scale_error, command_latency and speed_time_constant.
 ODOM_SCALE_ERROR = 0.02
+COMMAND_LATENCY = 0.05
+SPEED_TIME_CONSTANT = 0.15
 
 
 def position(msg: Odometry) -> np.ndarray:
@@ -29,6 +35,7 @@ def test_the_stack_drives_past_an_obstacle_to_the_goal_under_the_realistic_profi
     with Graph(domain_id=87, log_dir=tmp_path) as graph:
         graph.subscribe('odom', Odometry)
         graph.subscribe('sim/ground_truth_odom', Odometry)
+        graph.subscribe('cmd_vel', TwistStamped)
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': str(scenario)},
                     profile=profile_path('realistic'))
         graph.start('scan_to_polygons', 'nmpcb_perception.perception_node')
@@ -42,9 +49,22 @@ def test_the_stack_drives_past_an_obstacle_to_the_goal_under_the_realistic_profi
                                 qos=LATCHED_QOS)
         assert status.data == 'goal_reached'          # a contact would have ended it as 'collision'
         graph.wait_for('plan', Path, lambda m: len(m.poses) == 1, timeout=5)
-        odom = graph.messages('odom', Odometry)[-1]
+        odometry = graph.messages('odom', Odometry)
         truth = graph.messages('sim/ground_truth_odom', Odometry)[-1]
+        commands = graph.messages('cmd_vel', TwistStamped)
+    odom = odometry[-1]
     start = np.zeros(2)
     # The odometry drifted: it has the car about the scale error farther from the start than it is.
     driven = np.linalg.norm(position(truth) - start)
     assert np.linalg.norm(position(odom) - start) - driven > 0.5 * ODOM_SCALE_ERROR * driven
+
+    response = identify([stamp_to_seconds(c.header.stamp) for c in commands], [c.twist.linear.x for c in commands],
+                        [stamp_to_seconds(o.header.stamp) for o in odometry],
+                        [o.twist.twist.linear.x for o in odometry],
+                        vehicle_from_config(config_path('sim_paper')).max_accel)
+    # One speed-up and one stop tell the two apart less well than a longer drive (`nmpcb check` on
+    # a demo's bag of this profile: 0.05 s and 0.15 s), their sum (how late the car follows) well.
+    assert response.dead_time + response.time_constant == pytest.approx(COMMAND_LATENCY + SPEED_TIME_CONSTANT,
+                                                                         abs=0.04)
+    assert 0.5 * SPEED_TIME_CONSTANT <= response.time_constant <= 1.5 * SPEED_TIME_CONSTANT
+    assert response.odometry_scale == pytest.approx(1 + ODOM_SCALE_ERROR, abs=0.012)

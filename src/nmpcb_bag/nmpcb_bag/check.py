@@ -8,7 +8,8 @@ against the moving obstacles (walkers) where the sim recorded them at each scan
 (`sim/ground_truth_moving`), moved between two recordings as they walk; the goal from
 `goal_pose`, reached as the sim judges it, by the odometry (the goal's frame); the control rate
 from `cmd_vel`; solve times and fallbacks from the controller's `diagnostics`; command limits
-from `cmd_vel`. A first contact with a walker while the car stood (slower than
+from `cmd_vel`; the car's speed response (dead time, lag, odometry scale: nmpcb_common.response)
+from `cmd_vel` against `odom`. A first contact with a walker while the car stood (slower than
 `stopped_contact_speed`) is `struck_while_stopped`, apart from a `collision` (the car drove
 into something).
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from nmpcb_common.geometry import ConvexPolygon
 from nmpcb_common.obstacles import MovingRectangleClearance, RectangleClearance
+from nmpcb_common.response import identify
 from nmpcb_common.vehicle import VehicleParams
 
 CONTROLLER_NODE = 'mpc_controller'
@@ -309,6 +311,8 @@ def check_run(record: RunRecord, vehicle: VehicleParams, limits: CheckLimits = C
                                       'non_finite': int(non_finite.sum())}
         if over_speed.any() or over_steer.any() or non_finite.any():
             failures.append(f'command limits violated: {result["limit_violations"]}')
+        response = identify(cmds[:, 0], cmds[:, 1], record.odom[:, 0], record.odom[:, 4], vehicle.max_accel)
+        result['speed_response'] = response.as_dict() if response is not None else None
     else:
         failures.append('fewer than two cmd_vel messages recorded')
 
@@ -427,7 +431,7 @@ def summary_lines(result: dict) -> Sequence[str]:
             'struck_while_stopped', 'moving_min_clearance_m', 'obstacles_source', 'control_rate_hz',
             'max_command_gap_s', 'missed_cycles',
             'driver_watchdog_stops', 'solve_ms',
-            'scan_to_command_ms',
+            'scan_to_command_ms', 'speed_response',
             'fallbacks', 'limit_violations', 'sim_outcome']
     lines = [f'{k}: {result[k]}' for k in keys if k in result]
     lines += [f'FAIL: {f}' for f in result.get('failures', [])]

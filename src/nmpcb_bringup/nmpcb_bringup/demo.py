@@ -233,7 +233,7 @@ def _check_bag(bag: Path, config: Path, scenario, out: Path, plots: bool) -> dic
     except BagError as err:
         return {'passed': False, 'failures': [f'bag unreadable: {err}']}
     return {k: result.get(k) for k in ('passed', 'failures', 'min_clearance_m', 'control_rate_hz',
-                                       'missed_cycles', 'solve_ms', 'scan_to_command_ms', 'plots')}
+                                       'missed_cycles', 'solve_ms', 'scan_to_command_ms', 'speed_response', 'plots')}
 
 
 @dataclass
