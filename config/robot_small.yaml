@@ -233,7 +233,7 @@ mpc_controller:
     obstacles_max_age: 0.5              # s, no obstacle set came for this long, or none yet (perception silent or rejecting every scan): brake
     odom_timeout: 0.3                   # s; older odometry -> brake
     tracks_timeout: 0.3                 # s; obstacles/tracks older than this (or with no stamp near the obstacles') -> every obstacle taken as static, counted tracks_stale
-    command_latency: 0.02               # s; from the timer to the command taking effect (compute + transport); the state is predicted to then
+    command_latency: 0.02               # s; from the timer to the command reaching the driver (compute + transport); the state is predicted to then, and the actuator_dead_time after it
     step_timeout: 0.08                  # s; a step not done this long after it began: command a stop now (step_late), let it end in the background (step_busy meanwhile)
     goal_tolerance: 0.05                 # m; within this of the last plan pose, hold still
     cmd_vel_stamped: true               # publish TwistStamped (false: plain Twist)
@@ -277,6 +277,8 @@ mpc_controller:
     stop_headway: 0.15                  # s; a stop also keeps the distance covered in this time at its starting speed (the driver's latency and speed lag, which the braking model leaves out; never more than the gap the car has)
     stop_check_spacing: 0.02            # travel between checked poses of a stop [m]
     driver_timeout: 0.2                 # the driver's cmd_vel watchdog [s]: every command must leave a clear stop even if it is the last (the car holds it this long, then brakes); 0 = trust the next command to come
+    actuator_dead_time: 0.0             # s; from a command reaching the driver to the car following it (identify it: `nmpcb check BAG`, speed_response.dead_time_s); each step is computed for the state the car will be in then
+    speed_time_constant: 0.0            # s; first-order lag of the car's speed behind cmd_vel's (speed_response.time_constant_s): setpoints lead by it, the prediction and every stop follow it; 0 = tracked at the limit
     predict_obstacles: true             # moving obstacles (a velocity from obstacles/tracks) are predicted along the horizon and the stop checks, their margin growing with the velocity's uncertainty; false = every obstacle stays where it was seen
     prediction_margin_gain: 1.0         # standard deviations of a moving obstacle's speed estimate by which its margin grows per second of prediction
     prediction_margin_cap: 0.3          # m, most a moving obstacle's margin grows by

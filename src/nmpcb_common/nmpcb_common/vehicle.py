@@ -76,6 +76,33 @@ class VehicleParams:
         return float(speed * np.tan(steer) / self.wheelbase)
 
 
+# A stop behind a speed lag ends (its time) when the speed is down to this share of the speed at
+# which the lag took over from the acceleration limit: it only ever nears standstill.
+SETTLED = 0.01
+
+
+def lag_speed(speed: float, max_accel: float, lag: float) -> float:
+    """Return the speed below which a stop from `speed` brakes behind the lag `lag` [s], not at the limit."""
+    return min(abs(speed), lag * max_accel)
+
+
+def stopping_distance(speed: float, max_accel: float, lag: float = 0.0) -> float:
+    """Return the travel [m] of a full stop from `speed`.
+
+    The speed falls at the limit, then, below lag * max_accel, behind a first-order lag of time
+    constant `lag`: from there it falls linearly with the travel, to standstill after that speed
+    times the lag.
+    """
+    w, slow = abs(speed), lag_speed(speed, max_accel, lag)
+    return (w * w - slow * slow) / (2 * max_accel) + slow * lag
+
+
+def stopping_time(speed: float, max_accel: float, lag: float = 0.0) -> float:
+    """Return the seconds a full stop from `speed` takes (see `stopping_distance`; behind a lag, to SETTLED)."""
+    slow = lag_speed(speed, max_accel, lag)
+    return (abs(speed) - slow) / max_accel + (lag * math.log(1.0 / SETTLED) if slow > 0 else 0.0)
+
+
 def bicycle_step(state: np.ndarray, accel: float, steer: float, dt: float,
                  wheelbase: float) -> np.ndarray:
     """One explicit-Euler step of eq. (25)."""

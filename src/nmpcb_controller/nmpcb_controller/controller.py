@@ -29,7 +29,7 @@ import numpy as np
 from nmpcb_common.geometry import ConvexPolygon, wrap_angle
 from nmpcb_common.obstacles import ObstacleSet, PackedPolygons
 from nmpcb_common.tracks_cdr import ObstacleTracks
-from nmpcb_common.vehicle import VehicleParams
+from nmpcb_common.vehicle import SETTLED, VehicleParams, lag_speed, stopping_distance, stopping_time
 from nmpcb_controller.ocp import (
     FEASIBLE_STATUS,
     PAD_OFFSET,
@@ -94,24 +94,36 @@ def _along_arc(state: np.ndarray, steer: float, wheelbase: float, s: np.ndarray)
     return x + chord * np.cos(theta + half), y + chord * np.sin(theta + half), theta + 2 * half
 
 
-def arc_times(vehicle: VehicleParams, start_speed: float, arc: np.ndarray) -> np.ndarray:
-    """Return the seconds (T,) from the start of a `stopping_arc` to each of its states: braking is at the limit."""
-    return (abs(start_speed) - np.abs(arc[:, 2])) / vehicle.max_accel
+def arc_times(vehicle: VehicleParams, start_speed: float, arc: np.ndarray, lag: float = 0.0) -> np.ndarray:
+    """Return the seconds (T,) from the start of a `stopping_arc` to each of its states (see `stopping_distance`)."""
+    speeds = np.abs(arc[:, 2])
+    times = (abs(start_speed) - speeds) / vehicle.max_accel
+    slow = lag_speed(start_speed, vehicle.max_accel, lag)
+    if slow > 0:
+        behind = lag * np.log(slow / np.maximum(speeds, SETTLED * slow))
+        times = np.where(speeds < slow, (abs(start_speed) - slow) / vehicle.max_accel + behind, times)
+    return times
 
 
-def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float) -> np.ndarray:
-    """States (T, 4) of a stop at full braking with the steering held.
+def stopping_arc(vehicle: VehicleParams, state: np.ndarray, steer: float, spacing: float,
+                 lag: float = 0.0) -> np.ndarray:
+    """States (T, 4) of a stop at full braking with the steering held, behind the speed lag `lag` [s].
 
     They run from `state` (excluded) to standstill, every `spacing` metres of travel. Closed
     form: with the steering held the bicycle's rear axle runs on a circle (a line for zero
-    steering), whatever the speed.
+    steering), whatever the speed; the speeds are `stopping_distance`'s.
     """
     v = float(state[2])
-    distance = v * v / (2 * vehicle.max_accel)
-    s = math.copysign(1.0, v) * np.linspace(0.0, distance, max(1, math.ceil(distance / spacing)) + 1)[1:]
-    speed = math.copysign(1.0, v) * np.sqrt(np.maximum(v * v - 2 * vehicle.max_accel * np.abs(s), 0.0))
-    x, y, theta = _along_arc(state, steer, vehicle.wheelbase, s)
-    return np.column_stack([x, y, speed, theta])
+    a = vehicle.max_accel
+    distance = stopping_distance(v, a, lag)
+    travel = np.linspace(0.0, distance, max(1, math.ceil(distance / spacing)) + 1)[1:]
+    slow = lag_speed(v, a, lag)
+    limited = (v * v - slow * slow) / (2 * a)            # the travel at the limit
+    speed = np.sqrt(np.maximum(v * v - 2 * a * np.minimum(travel, limited), 0.0))
+    if slow > 0:
+        speed = np.where(travel > limited, np.maximum(slow - (travel - limited) / lag, 0.0), speed)
+    x, y, theta = _along_arc(state, steer, vehicle.wheelbase, math.copysign(1.0, v) * travel)
+    return np.column_stack([x, y, math.copysign(1.0, v) * speed, theta])
 
 
 def braking_input(vehicle: VehicleParams, speed: float, dt: float) -> float:
@@ -136,11 +148,12 @@ def rollout(vehicle: VehicleParams, state: np.ndarray, inputs: np.ndarray, steps
 
 
 def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: float,
-                  commands: Sequence[Tuple[float, float, float]]) -> np.ndarray:
+                  commands: Sequence[Tuple[float, float, float]], lag: float = 0.0) -> np.ndarray:
     """Return the state at `end` from one measured at `start`, driven by the commands in flight.
 
     Each command is (time it took effect, speed, steer): the driver tracks the speed within the
-    acceleration limit and sets the steering (the contract of cmd_vel).
+    acceleration limit, behind a first-order lag of `lag` seconds where it has one, and sets the
+    steering (the contract of cmd_vel).
     """
     x, y, v, theta = (float(c) for c in state[:4])
     t = start
@@ -149,7 +162,8 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
         target, steer = (active[-1][1], active[-1][2]) if active else (v, 0.0)
         upcoming = [c[0] for c in commands if c[0] > t + 1e-9]
         h = min(PREDICTION_STEP, end - t, (upcoming[0] - t) if upcoming else math.inf)
-        dv = float(np.clip(target - v, -vehicle.max_accel * h, vehicle.max_accel * h))
+        reached = 1.0 if lag == 0 else -math.expm1(-h / lag)
+        dv = float(np.clip((target - v) * reached, -vehicle.max_accel * h, vehicle.max_accel * h))
         mean_v = v + dv / 2
         x, y = x + mean_v * math.cos(theta) * h, y + mean_v * math.sin(theta) * h
         theta += mean_v * math.tan(steer) / vehicle.wheelbase * h
@@ -159,26 +173,35 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
 
 
 def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, steer: float, hold: float,
-                      spacing: float) -> Tuple[np.ndarray, np.ndarray]:
+                      spacing: float, lag: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
     """States (T, 4) of the car if the command (speed, steer) is the last it gets, and their times (T,).
 
-    The car tracks the speed within the acceleration limit for `hold` seconds (the driver's
-    watchdog), then brakes fully with the steering held, to standstill; the times are seconds
-    from `state`.
+    The car tracks the speed within the acceleration limit (behind the speed lag `lag` [s] once
+    that is the slower) for `hold` seconds (the driver's watchdog), then brakes fully with the
+    steering held, to standstill; the times are seconds from `state`.
     """
     v0 = float(state[2])
     accel = math.copysign(vehicle.max_accel, speed - v0)
-    reached = min(hold, abs(speed - v0) / vehicle.max_accel)          # s until the speed is tracked
+    # s at the limit: until the speed is tracked, or behind a lag until the lag is the slower.
+    reached = min(hold, max(abs(speed - v0) - lag * vehicle.max_accel, 0.0) / vehicle.max_accel)
     v_end = v0 + accel * reached
-    top = max(abs(v0), abs(v_end))
+    v_hold = v_end + (speed - v_end) * -math.expm1(-(hold - reached) / lag) if lag > 0 else v_end
+    top = max(abs(v0), abs(v_hold))
     t = np.linspace(0.0, hold, max(1, math.ceil(top * hold / spacing)) + 1)[1:] if hold > 0 else np.zeros(0)
     ramp = np.minimum(t, reached)
-    s = v0 * ramp + accel * ramp ** 2 / 2 + v_end * (t - ramp)
+    if lag > 0:
+        closed = -np.expm1(-(t - ramp) / lag)            # the share of the gap to the setpoint closed
+        speeds = v0 + accel * ramp + (speed - v_end) * closed
+        s = v0 * ramp + accel * ramp ** 2 / 2 + speed * (t - ramp) - (speed - v_end) * lag * closed
+    else:
+        speeds = v0 + accel * ramp
+        s = v0 * ramp + accel * ramp ** 2 / 2 + v_end * (t - ramp)
     x, y, theta = _along_arc(state, steer, vehicle.wheelbase, s)
-    held = np.column_stack([x, y, v0 + accel * ramp, theta])
+    held = np.column_stack([x, y, speeds, theta])
     end = held[-1] if len(held) else np.asarray(state[:4], dtype=float)
-    arc = stopping_arc(vehicle, end, steer, spacing)
-    return np.vstack([held, arc]), np.concatenate([t, (t[-1] if len(t) else 0.0) + arc_times(vehicle, end[2], arc)])
+    arc = stopping_arc(vehicle, end, steer, spacing, lag)
+    return np.vstack([held, arc]), np.concatenate([t, (t[-1] if len(t) else 0.0)
+                                                   + arc_times(vehicle, end[2], arc, lag)])
 
 
 @dataclass(frozen=True)
@@ -242,6 +265,8 @@ class MpcController:
     def __init__(self, params: MpcParams, vehicle: VehicleParams):
         self.params = params
         self.vehicle = vehicle
+        # The car's speed lag [s]: every prediction and stop follows it, and setpoints lead by it.
+        self.lag = params.speed_time_constant
         self.problems = [MpcProblem(params, vehicle, k) for k in range(params.max_obstacles + 1)]
         self.cover = self.problems[0].cover
         self.inclusion_radius = effective_inclusion_radius(params, vehicle)
@@ -250,7 +275,8 @@ class MpcController:
         # The farthest ahead any checked pose lies [s]: the horizon, or the last command held
         # and a stop from top speed. A moving obstacle comes this much nearer meanwhile.
         self.prediction_time = max(params.horizon * params.dt, params.driver_timeout
-                                   + vehicle.max_speed / vehicle.max_accel + params.prediction_stand_time)
+                                   + stopping_time(vehicle.max_speed, vehicle.max_accel, self.lag)
+                                   + params.prediction_stand_time)
         # The times after a stop's end at which the standing car is checked against moving obstacles.
         self._stand_times = params.dt * np.arange(1, math.ceil(params.prediction_stand_time / params.dt - 1e-9) + 1)
         self._plan_times = params.dt * np.arange(1, params.horizon + 1)
@@ -453,7 +479,7 @@ class MpcController:
             self._hold_gap(np.nan_to_num(state), checked)
             return self._fallback(np.nan_to_num(state), now, 'nan_input', checked, allow_plan=False)
         if state_time is not None and state_time < now:
-            state = predict_state(veh, state, state_time, now, self._commands)
+            state = predict_state(veh, state, state_time, now, self._commands, self.lag)
         reference = reference.copy()
         # Headings of the reference taken near the car's own, so that the cost sees the short way.
         reference[:, 3] = state[3] + np.unwrap(wrap_angle(reference[:, 3] - state[3]))
@@ -579,8 +605,8 @@ class MpcController:
         p, veh = self.params, self.vehicle
         longest = min(p.fallback_steps + 1, p.horizon)
         steer = float(sol.inputs[longest - 1, 1])
-        arc = stopping_arc(veh, sol.states[longest], steer, p.stop_check_spacing)
-        arc_time = self._plan_times[longest - 1] + arc_times(veh, sol.states[longest, 2], arc)
+        arc = stopping_arc(veh, sol.states[longest], steer, p.stop_check_spacing, self.lag)
+        arc_time = self._plan_times[longest - 1] + arc_times(veh, sol.states[longest, 2], arc, self.lag)
         last, last_time = self._last_command_stop(state, sol.inputs[0])
         plan = sol.states[1:]
         margins = np.concatenate([np.full(len(plan), PLAN_CHECK_SLACK),
@@ -619,9 +645,10 @@ class MpcController:
         It must stop clear and then stand clear for prediction_stand_time: a car that stops in
         a walker's way is struck there.
         """
-        arc = stopping_arc(self.vehicle, state, float(self._previous_input[1]), self.params.stop_check_spacing)
-        return self._clear(arc, arc_times(self.vehicle, state[2], arc), checked, self._stop_margin(state[2]),
-                           stand=True)
+        arc = stopping_arc(self.vehicle, state, float(self._previous_input[1]), self.params.stop_check_spacing,
+                           self.lag)
+        return self._clear(arc, arc_times(self.vehicle, state[2], arc, self.lag), checked,
+                           self._stop_margin(state[2]), stand=True)
 
     def _certify(self, sol: Solution, checked: np.ndarray, now: float, moving: bool = True) -> Optional[CertifiedStop]:
         """Return the longest certified stop the plan leaves; None when it leaves no way to stop.
@@ -632,9 +659,9 @@ class MpcController:
         p = self.params
         for j in range(min(p.fallback_steps + 1, p.horizon), 0, -1):
             steer = float(sol.inputs[j - 1, 1])
-            arc = stopping_arc(self.vehicle, sol.states[j], steer, p.stop_check_spacing)
-            if self._clear(arc, self._plan_times[j - 1] + arc_times(self.vehicle, sol.states[j, 2], arc), checked,
-                           self._stop_margin(sol.states[j, 2]), moving):
+            arc = stopping_arc(self.vehicle, sol.states[j], steer, p.stop_check_spacing, self.lag)
+            times = self._plan_times[j - 1] + arc_times(self.vehicle, sol.states[j, 2], arc, self.lag)
+            if self._clear(arc, times, checked, self._stop_margin(sol.states[j, 2]), moving):
                 return CertifiedStop(now, sol.inputs[:j].copy(), steer)
         return None
 
@@ -642,7 +669,7 @@ class MpcController:
         """States (T, 4) of the car if the command of input u is the last it gets, and their times from now."""
         p = self.params
         speed, steer = self._setpoint(u, state)
-        return last_command_stop(self.vehicle, state, speed, steer, p.driver_timeout, p.stop_check_spacing)
+        return last_command_stop(self.vehicle, state, speed, steer, p.driver_timeout, p.stop_check_spacing, self.lag)
 
     def _survives_as_last(self, state: np.ndarray, u: np.ndarray, checked: np.ndarray, moving: bool = True) -> bool:
         """Whether the command of input u leaves a clear stop even if no command follows it."""
@@ -686,11 +713,27 @@ class MpcController:
         return True
 
     def _setpoint(self, u: np.ndarray, state: np.ndarray) -> Tuple[float, float]:
-        """(speed, steer) that cmd_vel carries for input u = [a, delta] from `state`."""
+        """(speed, steer) that cmd_vel carries for input u = [a, delta] from `state`.
+
+        Behind a speed lag the setpoint leads: a held setpoint closes only part of the gap in a
+        step, so it lies as much farther that the speed after the step is the plan's; standstill
+        where it would lie across standstill from the plan's speed (or that is standstill).
+        """
         veh, dt = self.vehicle, self.params.dt
         accel = float(np.clip(u[0], -veh.max_accel, veh.max_accel))
-        return (float(np.clip(state[2] + accel * dt, veh.min_speed, veh.max_speed)),
+        speed = state[2] + accel * dt
+        if self.lag > 0:
+            lead = state[2] + accel * dt / -math.expm1(-dt / self.lag)
+            speed = lead if lead * speed > 0 else 0.0
+        return (float(np.clip(speed, veh.min_speed, veh.max_speed)),
                 float(np.clip(u[1], -veh.max_steer, veh.max_steer)))
+
+    def takes_effect(self, arrives: float) -> float:
+        """Return when a command that reaches the driver at `arrives` takes effect: actuator_dead_time later.
+
+        Each step is computed for that time: the state predicted to it, the reference from it.
+        """
+        return arrives + self.params.actuator_dead_time
 
     def _fallback(self, state, now, reason, checked: np.ndarray, allow_plan=True, status='',
                   solve_time=0.0, iterations=0, obstacles=0) -> ControlOutput:
@@ -708,8 +751,8 @@ class MpcController:
             rest = stop.inputs[max(age, 0):]
             if len(rest):
                 horizon = rollout(veh, state, rest, p.horizon, stop.steer_hold, p.dt)
-                tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing)
-                tail_time = self._plan_times[len(rest) - 1] + arc_times(veh, horizon[len(rest), 2], tail)
+                tail = stopping_arc(veh, horizon[len(rest)], stop.steer_hold, p.stop_check_spacing, self.lag)
+                tail_time = self._plan_times[len(rest) - 1] + arc_times(veh, horizon[len(rest), 2], tail, self.lag)
                 if (self._clear(horizon[1:len(rest) + 1], self._plan_times[:len(rest)], checked)
                         and self._clear(tail, tail_time, checked, self._stop_margin(horizon[len(rest), 2]))
                         and self._survives_as_last(state, rest[0], checked)):
@@ -723,8 +766,8 @@ class MpcController:
         # Braking commands carry standstill as the speed, and cmd_vel no steering at standstill:
         # the car keeps the steering it has, so its stop is checked with that one.
         steer = float(self._previous_input[1])
-        arc = stopping_arc(veh, state, steer, p.stop_check_spacing)
-        if not self._clear(arc, arc_times(veh, state[2], arc), checked, self._stop_margin(state[2])):
+        arc = stopping_arc(veh, state, steer, p.stop_check_spacing, self.lag)
+        if not self._clear(arc, arc_times(veh, state[2], arc, self.lag), checked, self._stop_margin(state[2])):
             self.fallbacks['no_clear_stop'] += 1
         accel = braking_input(veh, float(state[2]), p.dt)
         horizon = rollout(veh, state, np.zeros((0, 2)), p.horizon, steer, p.dt)

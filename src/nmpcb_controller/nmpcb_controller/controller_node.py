@@ -2,10 +2,11 @@
 
 A thin shell around `MpcController`: converts messages, declares parameters, runs the timer.
 It brakes (zero speed) while odometry is stale or no plan has come, and holds still at the goal.
-Each command is computed for the time it will take effect (timer + command_latency), from the
-odometry predicted over its age and the commands in flight. The obstacles' velocities come from
-`obstacles/tracks`, paired with the obstacle set by stamp; without tracks of that stamp, or
-with tracks older than `tracks_timeout`, every obstacle is taken as static (counted).
+Each command is computed for the time it will take effect (timer + command_latency + the car's
+actuator_dead_time), from the odometry predicted over its age and the commands in flight. The
+obstacles' velocities come from `obstacles/tracks`, paired with the obstacle set by stamp;
+without tracks of that stamp, or with tracks older than `tracks_timeout`, every obstacle is
+taken as static (counted).
 """
 from __future__ import annotations
 
@@ -58,8 +59,8 @@ class ControllerNodeParams:
     tracks_timeout: float = param(0.3, 's', 'obstacles/tracks older than this, or none with the obstacles\' stamp: '
                                   'every obstacle is taken as static (counted tracks_stale, tracks_missing)')
     command_latency: float = param(0.02, 's',
-                                   'from the timer to the command taking effect (compute + transport); the state is '
-                                   'predicted to then')
+                                   'from the timer to the command reaching the driver (compute + transport); the '
+                                   'state is predicted to then, and the actuator_dead_time after it')
     step_timeout: float = param(0.08, 's', 'a step not done this long after it began: command a stop now (counted '
                                 'step_late) and let it end in the background, no new step before it has (counted '
                                 'step_busy); under one control period, so the driver never waits for a command past '
@@ -235,7 +236,7 @@ class ControllerNode(LifecycleNode):
             self._brake('at_goal')
             return
         p = self.mpc_params
-        applies = now + self.p.command_latency
+        applies = self.controller.takes_effect(now + self.p.command_latency)
         reference = self._plan.sample(applies, p.horizon, p.dt)
         outcome, out = self._stepper.run(self.p.step_timeout, self.controller.step, state, reference,
                                          self.inputs.polygons, applies, self.inputs.ids,

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from nmpcb_common.params import param
-from nmpcb_common.vehicle import VehicleParams
+from nmpcb_common.vehicle import VehicleParams, stopping_distance
 from nmpcb_controller import formulations
 
 # Solution.status of an unconverged solve used because its iterate is feasible.
@@ -115,6 +115,14 @@ class MpcParams:
                                   "the driver's cmd_vel watchdog: every command must leave a clear stop even if it is "
                                   'the last (the car holds it this long, then brakes); 0 = trust the next command to '
                                   'come')
+    actuator_dead_time: float = param(0.0, 's',
+                                      'from a command reaching the driver to the car beginning to follow it (the bus, '
+                                      "the driver, the ESC; `nmpcb check BAG` identifies it: speed_response's "
+                                      'dead_time_s): each step is computed for the state the car will be in then')
+    speed_time_constant: float = param(0.0, 's',
+                                       "first-order lag of the car's speed behind cmd_vel's, within the acceleration "
+                                       "limit (speed_response's time_constant_s): setpoints lead by it, the state "
+                                       'prediction and every stop follow it; 0 = the contract, tracked at the limit')
 
     def __post_init__(self):
         chosen = formulations.formulation(self.formulation)
@@ -132,9 +140,11 @@ class MpcParams:
                 raise ValueError(f'{name} must be positive')
         if min(self.clearance_margin, self.cover_tolerance, self.inclusion_radius, self.stop_margin, self.stop_headway,
                self.feasible_tolerance, self.driver_timeout, self.prediction_margin_gain,
-               self.prediction_margin_cap, self.prediction_stand_time) < 0:
+               self.prediction_margin_cap, self.prediction_stand_time, self.actuator_dead_time,
+               self.speed_time_constant) < 0:
             raise ValueError('clearance_margin, cover_tolerance, inclusion_radius, stop_margin, stop_headway, '
-                             'feasible_tolerance, driver_timeout and the prediction_* parameters must not be negative')
+                             'feasible_tolerance, driver_timeout, actuator_dead_time, speed_time_constant and the '
+                             'prediction_* parameters must not be negative')
         if (self.max_obstacles < 0 or self.facets_per_obstacle < 1 or self.footprint_discs < 1
                 or self.fallback_steps < 0 or self.circle_sides < 3):
             raise ValueError('need max_obstacles >= 0, facets_per_obstacle >= 1, footprint_discs >= 1, '
@@ -145,10 +155,12 @@ def stop_reach(params: MpcParams, vehicle: VehicleParams) -> float:
     """How far obstacles matter to the car now.
 
     That is what the horizon can reach at top speed, plus the braking distance (an obstacle
-    must be seen before the car is committed to it), plus the car's extent and margin.
+    must be seen before the car is committed to it, behind its speed lag), plus the car's extent
+    and margin.
     """
     reach = vehicle.max_speed * params.horizon * params.dt
-    return reach + vehicle.braking_distance + vehicle.footprint_radius + params.clearance_margin
+    braking = stopping_distance(vehicle.max_speed, vehicle.max_accel, params.speed_time_constant)
+    return reach + braking + vehicle.footprint_radius + params.clearance_margin
 
 
 def effective_inclusion_radius(params: MpcParams, vehicle: VehicleParams) -> float:

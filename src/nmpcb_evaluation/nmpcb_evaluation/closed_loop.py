@@ -152,7 +152,7 @@ def run_closed_loop(scenario: Scenario, vehicle: VehicleParams, controller: MpcC
             # The planner found no way to the goal: the run ends once the car stands where it gave up.
             sim.give_up(planned.source == UNREACHABLE)
             plan = planned.plan
-        applies = now + command_delay
+        applies = controller.takes_effect(now + command_delay)
         ref = plan.sample(applies, steps, dt)
         start = time.perf_counter()
         out = controller.step(sim.odometry, ref, obstacles, applies, ids=ids, state_time=now,
