@@ -76,6 +76,8 @@ scan_to_polygons:
     odom_queue_depth: 100                       # odometry messages held for the next scan (taken at each scan): at least the odometry rate times the longest time between scans
     odom_wait_period: 0.01                      # s, a scan newer than that looks again this often for the odometry that covers it, until the next scan
     range_noise: 0.06                           # m, width of the band the returns of a flat surface fall in: polygons are this thick and every return lies within it of its polygon
+    noise_band_sigmas: 4.0                      # the band is also at least this many standard deviations of the noise measured across the surfaces in the scans (a LiDAR noisier than range_noise says keeps its walls whole); 0 = range_noise alone
+    noise_smoothing: 5.0                        # scans over which the measured noise is averaged (exponentially)
     breakpoint_distance: 0.1                    # m, gap between neighbouring returns that always separates objects, at range 0
     breakpoint_min_incidence: 0.174532925199    # rad, shallowest beam-to-surface angle at which a surface stays one object; the gap threshold grows with range from it
     breakpoint_max_skipped_beams: 2             # most neighbouring beams without a valid return that one object may span (dropouts)
@@ -83,7 +85,7 @@ scan_to_polygons:
     persistence_radius: 3.0                    # m, remembered obstacles farther than this from the robot are forgotten
     min_remembered_returns: 3                   # an obstacle out of view is remembered only while at least this many of its returns are (lone returns are often mixed pixels at depth edges)
     reobserve_distance: 0.1                     # m, a remembered surface within this of a new return is the same surface (replaced)
-    max_polygons: 64                            # most polygons published per scan, nearest to the robot first
+    max_polygons: 64                            # most polygons published per scan, nearest to the car's footprint first
     marker_line_width: 0.05                     # m, LINE_STRIP width for RViz
     # Moving obstacles: tracked across scans, velocities on obstacles/tracks, kept out of the memory.
     tracking.enabled: true                      # track obstacles across scans: publish their velocities on obstacles/tracks and keep moving ones out of the memory (off: every obstacle is static, as before tracking)

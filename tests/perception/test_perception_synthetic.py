@@ -3,10 +3,12 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from perception_checks import PolygonSet
 from perception_synthetic import rays_in_odom, synthetic_scan, wall
 
 from nmpcb_common.geometry import Circle, ConvexPolygon
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanToPolygons
 
@@ -145,3 +147,48 @@ def test_a_static_scene_keeps_its_polygon_count_and_ids_from_scan_to_scan():
     off = np.abs(np.array(counts) - np.median(counts))
     assert off.max() <= 2 and np.mean(off <= 1) >= 0.9
     assert all(ids == wall_ids[0] for ids in wall_ids)
+
+
+def test_over_max_polygons_the_ones_nearest_the_cars_footprint_are_kept_a_wall_ahead_before_pillars_beside_it():
+    """A long car's base_link (its rear axle) is nearer to pillars beside it than to a wall ahead.
+
+    The harsh graph's trap 5 collided so: the walls beside the car made more pieces than the cap,
+    and the wall 1.5 m ahead of the bumper was left out. The cap keeps the nearest to the footprint.
+    """
+    vehicle = VehicleParams()                              # bumper 3.8 m ahead of base_link, 0.8 m wide each side
+    pillars = [Circle([x, side * 2.9], 0.1) for x in np.arange(-1.0, 3.01, 0.5) for side in (-1, 1)]
+    ahead = wall(5.5, -1.0, 5.5, 1.0)                    # 1.7 m ahead of the bumper; the pillars 2.0 m beside
+    assert min(np.hypot(*p.center) for p in pillars) < 5.5 - 0.1
+    _, result = perceive(pillars + [ahead], params=replace(PARAMS, max_polygons=4))
+    assert result.total > 4 and len(result.obstacles) == 4
+    assert vehicle.length - vehicle.rear_overhang < 5.0
+    assert any(o.vertices[:, 0].min() > 5.0 for o in result.obstacles), 'the wall ahead was left out'
+
+
+def test_a_lidar_noisier_than_range_noise_is_measured_and_its_walls_stay_whole():
+    """A wall 4 m ahead, its returns with 4 cm of noise (the harsh profile's): four times range_noise's.
+
+    The core measures the noise across the surface from the scans and widens its band to
+    noise_band_sigmas of it: the wall stays a piece or two. With the band fixed at range_noise
+    it breaks into many, each a polygon the planner and controller must take.
+    """
+    sigma = 0.04
+    half_width = sigma * math.sqrt(3.0)                    # uniform noise of that standard deviation
+    rng = np.random.default_rng(11)
+    measured, fixed = ScanToPolygons(PARAMS), ScanToPolygons(replace(PARAMS, noise_band_sigmas=0.0))
+    for _ in range(10):
+        scan = synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=half_width, rng=rng)
+        result, fixed_result = measured.process(scan), fixed.process(scan)
+    assert result.noise == pytest.approx(sigma, rel=0.2)
+    assert result.band == pytest.approx(PARAMS.noise_band_sigmas * result.noise)
+    assert result.pieces <= 2 < 3 * result.pieces <= fixed_result.pieces
+    assert fixed_result.band == PARAMS.range_noise and fixed_result.noise == 0.0
+    assert_hugs_the_returns(scan, result, band=result.band)
+
+
+def test_a_lidar_quieter_than_range_noise_keeps_the_configured_band():
+    rng = np.random.default_rng(12)
+    core = ScanToPolygons(PARAMS)
+    for _ in range(5):
+        result = core.process(synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=0.005, rng=rng))
+    assert 0.0 < result.noise < 0.005 and result.band == PARAMS.range_noise

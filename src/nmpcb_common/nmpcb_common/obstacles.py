@@ -111,7 +111,7 @@ class ObstacleSet:
 
 
 
-def _box_distance(points: np.ndarray, centre: np.ndarray, heading: np.ndarray, half: np.ndarray) -> np.ndarray:
+def box_distance(points: np.ndarray, centre: np.ndarray, heading: np.ndarray, half: np.ndarray) -> np.ndarray:
     """Signed distance (M,) of points (M, 2) to a rectangle: centre, unit heading, half sizes."""
     d = points - centre
     local = np.abs(np.column_stack([d @ heading, d[:, 1] * heading[0] - d[:, 0] * heading[1]])) - half
@@ -146,11 +146,11 @@ class RectangleClearance:
         half = np.array([length / 2, width / 2])
         nearest = np.inf
         if len(self._circle_radii):
-            nearest = max(0.0, float((_box_distance(self._circle_centres, centre, heading, half)
+            nearest = max(0.0, float((box_distance(self._circle_centres, centre, heading, half)
                                       - self._circle_radii).min()))
         if not len(self._radii):
             return nearest
-        lower = _box_distance(self._centres, centre, heading, half) - self._radii
+        lower = box_distance(self._centres, centre, heading, half) - self._radii
         near = np.flatnonzero(lower <= within)
         if not len(near):
             return nearest
@@ -162,7 +162,7 @@ class RectangleClearance:
             return 0.0
         to_corners = np.abs(self._packed.signed_distance(corners, near)).min(axis=1)
         vertices = self._packed.padded_vertices(near)
-        to_vertices = _box_distance(vertices.reshape(-1, 2), centre, heading, half).reshape(len(near), -1).min(axis=1)
+        to_vertices = box_distance(vertices.reshape(-1, 2), centre, heading, half).reshape(len(near), -1).min(axis=1)
         return min(nearest, float(np.minimum(to_corners, to_vertices).min()))
 
 

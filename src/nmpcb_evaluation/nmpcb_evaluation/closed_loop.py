@@ -56,9 +56,9 @@ class SimulatedPerception:
     """
 
     def __init__(self, lidar: LidarParams, perception: PerceptionParams, seed: int = 0,
-                 perturbation: PerturbationParams = PerturbationParams()):
+                 perturbation: PerturbationParams = PerturbationParams(), vehicle: VehicleParams = VehicleParams()):
         self.lidar = Lidar(lidar, np.random.default_rng(seed), perturbation)
-        self.core = ScanToPolygons(perception)
+        self.core = ScanToPolygons(perception, vehicle)
         self._last: Tuple[list, list, ObstacleMotion] = ([], [], ObstacleMotion(np.zeros((0, 2)), np.zeros(0), 0.0))
 
     def __call__(self, sim: Simulator) -> Tuple[list, list, ObstacleMotion]:

@@ -33,7 +33,13 @@ class PerceptionParams:
     # Sensor model.
     range_noise: float = param(0.05, 'm',
                                'width of the band the returns of a flat surface fall in: polygons are this thick and '
-                               'every return lies within it of its polygon')
+                               'every return lies within it of its polygon (the least: see noise_band_sigmas)')
+    noise_band_sigmas: float = param(4.0, '',
+                                     'the band is also at least this many standard deviations of the noise measured '
+                                     'in the scans (across the surfaces: each return against the chord of its '
+                                     'neighbours, smoothed over noise_smoothing scans): a LiDAR noisier than '
+                                     'range_noise says keeps its walls whole; 0 = range_noise alone')
+    noise_smoothing: float = param(5.0, '', 'scans over which the measured noise is averaged (exponentially)')
 
     # Segmentation (adaptive breakpoint, Borges & Aldon) and split-and-merge.
     breakpoint_distance: float = param(0.1, 'm',
@@ -56,7 +62,7 @@ class PerceptionParams:
                                       'a remembered surface within this of a new return is the same surface (replaced)')
 
     # Output.
-    max_polygons: int = param(64, '', 'most polygons published per scan, nearest to the robot first')
+    max_polygons: int = param(64, '', "most polygons published per scan, nearest to the car's footprint first")
     marker_line_width: float = param(0.05, 'm', 'LINE_STRIP width for RViz')
 
     # Moving obstacles (nmpcb_perception.tracking): tracking.* parameters.
@@ -65,6 +71,8 @@ class PerceptionParams:
     def __post_init__(self):
         positive = ('range_noise', 'breakpoint_distance', 'breakpoint_min_incidence',
                     'odom_buffer_duration', 'odom_wait_period', 'reobserve_distance', 'marker_line_width')
+        if self.noise_band_sigmas < 0 or self.noise_smoothing < 1:
+            raise ValueError('noise_band_sigmas must be >= 0 and noise_smoothing >= 1')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')

@@ -33,19 +33,20 @@ from nmpcb_common.node import (
     spin_node,
 )
 from nmpcb_common.tracks_cdr import encode_tracks
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_perception.odometry import NEWER_THAN_ODOMETRY
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanResult, ScanToPolygons
 from nmpcb_perception.scan import normalise_frame
 
-PARAMETERS = (('', PerceptionParams),)
+PARAMETERS = (('', PerceptionParams), ('vehicle.', VehicleParams))
 
 
 class PerceptionNode(Node):
     def __init__(self, **node_options):
         super().__init__('scan_to_polygons', **node_options)
-        self.params, = declare_parameters(self, PARAMETERS)
-        self.core = ScanToPolygons(self.params)
+        self.params, vehicle = declare_parameters(self, PARAMETERS)
+        self.core = ScanToPolygons(self.params, vehicle)
         self.diagnostics = Diagnostics(self)
         self._markers = self.create_publisher(MarkerArray, 'obstacles', LATEST_QOS)
         self._tracks = self.create_publisher(PointCloud2, 'obstacles/tracks', LATEST_QOS) \
@@ -143,6 +144,8 @@ class PerceptionNode(Node):
         d.set('polygons', len(result.obstacles))
         d.set('polygons_before_cap', result.total)
         d.set('polygons_from_this_scan', result.pieces)
+        d.set('range_noise_measured_m', result.noise)
+        d.set('band_m', result.band)
         d.set('remembered_polygons', stats.remembered_polygons)
         d.set('remembered_points', stats.remembered_points)
         d.set('remembered_dropped_crossing_free_space', stats.dropped_crossing_free_space)

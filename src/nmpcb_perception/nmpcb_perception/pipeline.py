@@ -2,10 +2,10 @@
 
 Usage:
 
-    core = ScanToPolygons(PerceptionParams())
+    core = ScanToPolygons(PerceptionParams(), VehicleParams())
     core.add_odometry(stamp, x, y, yaw)
     result = core.process(LaserScanData(...))
-    for obstacle in result.obstacles:       # nearest first, at most max_polygons
+    for obstacle in result.obstacles:       # nearest the car's footprint first, at most max_polygons
         obstacle.id, obstacle.vertices, obstacle.polygon.A, obstacle.polygon.b
     result.tracks                           # velocities of the published ids it tracks
 
@@ -21,8 +21,10 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from nmpcb_common.obstacles import box_distance
 from nmpcb_common.scan import LaserScanData
 from nmpcb_common.tracks_cdr import ObstacleTracks
+from nmpcb_common.vehicle import VehicleParams
 from nmpcb_perception.memory import ObstacleMemory, TrackedPolygon
 from nmpcb_perception.odometry import PoseBuffer, compose
 from nmpcb_perception.params import PerceptionParams
@@ -31,6 +33,9 @@ from nmpcb_perception.scan import classify_beams, scan_problem
 from nmpcb_perception.segmentation import cluster_starts, expand_ranges, split_and_merge
 from nmpcb_perception.tracking import Clusters, Tracker, TrackUpdate
 from nmpcb_perception.view import ScanView
+
+# Fewer neighbouring triples than this in a scan tell nothing of its noise.
+MIN_NOISE_SAMPLES = 30
 
 
 @dataclass
@@ -44,11 +49,14 @@ class ScanResult:
     total: int = 0                         # polygons before the max_polygons cap
     laser_pose: Optional[np.ndarray] = None
     tracks: ObstacleTracks = field(default_factory=ObstacleTracks.empty)   # of the published obstacles
+    band: float = 0.0                      # m, the band the returns of a surface were taken to fall in
+    noise: float = 0.0                     # m, the range noise measured so far (standard deviation)
 
 
 class ScanToPolygons:
-    def __init__(self, params: PerceptionParams = PerceptionParams()):
+    def __init__(self, params: PerceptionParams = PerceptionParams(), vehicle: VehicleParams = VehicleParams()):
         self.params = params
+        self.vehicle = vehicle
         self.poses = PoseBuffer(params.odom_buffer_duration, params.max_pose_extrapolation)
         self.memory = ObstacleMemory(params.persistence_time, params.persistence_radius,
                                      params.reobserve_distance, params.min_remembered_returns,
@@ -58,6 +66,7 @@ class ScanToPolygons:
         self._last_stamp = -math.inf
         self._directions_key = None
         self._directions = None
+        self.noise = 0.0                    # m, the measured range noise (0 before the first scan)
 
     def add_odometry(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
         """Buffer a base_link pose in odom; returns why it was refused, or None."""
@@ -99,7 +108,8 @@ class ScanToPolygons:
         apart = (no_return_before[1:] - no_return_before[:-1] > 0) | \
             (valid[1:] - valid[:-1] > p.breakpoint_max_skipped_beams + 1)
         starts = cluster_starts(points, r, phi, apart, p.breakpoint_distance, p.breakpoint_min_incidence)
-        first, last = split_and_merge(points, starts, p.range_noise)
+        band = self._band(points, valid, starts)
+        first, last = split_and_merge(points, starts, band)
         idx, owner = expand_ranges(first, last)
 
         view = self._view(scan, beams, directions, valid, points, starts, first)
@@ -108,17 +118,32 @@ class ScanToPolygons:
             ends = np.empty_like(starts)
             ends[:-1] = starts[1:]
             ends[-1:] = len(valid)
-            clusters = clusters_in_odom(points, starts, ends, laser, p.range_noise, scan.angle_increment,
+            clusters = clusters_in_odom(points, starts, ends, laser, band, scan.angle_increment,
                                         seen_whole(view, valid, starts, ends))
             update = self.tracker.update(clusters, scan.stamp)
+        self.memory.band = self.memory.thickness = band
         every = self.memory.update(points[idx], owner, len(first), view, laser, robot[:2], scan.stamp,
                                    forget=None if update is None else update.zones)
-        chosen = nearest(every.vertices, robot[:2], p.max_polygons)
+        chosen = nearest_to_footprint(every.vertices, self.vehicle, robot, p.max_polygons)
         tracks = ObstacleTracks.empty() if update is None else \
             self._tracks_of(every.ids, chosen, np.searchsorted(starts, first, side='right') - 1, update)
         return ScanResult(scan.stamp, obstacles=every.polygons(chosen), points_kept=len(valid),
                           dropped=beams.dropped, pieces=len(first), total=len(every.ids), laser_pose=laser,
-                          tracks=tracks)
+                          tracks=tracks, band=band, noise=self.noise)
+
+    def _band(self, points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> float:
+        """Return this scan's band: range_noise, or noise_band_sigmas of the measured noise if wider.
+
+        The noise is measured across the surfaces, each return against the chord of its two
+        neighbours (`range_noise_of`), and smoothed over noise_smoothing scans.
+        """
+        p = self.params
+        if p.noise_band_sigmas == 0:
+            return p.range_noise
+        measured = range_noise_of(points, valid, starts)
+        if measured is not None:
+            self.noise = measured if self.noise == 0 else self.noise + (measured - self.noise) / p.noise_smoothing
+        return max(p.range_noise, p.noise_band_sigmas * self.noise)
 
     def _tracks_of(self, ids: np.ndarray, chosen: List[int], piece_cluster: np.ndarray,
                    update: TrackUpdate) -> ObstacleTracks:
@@ -219,6 +244,29 @@ def clusters_in_odom(points: np.ndarray, starts: np.ndarray, ends: np.ndarray, l
                     whole)
 
 
+def range_noise_of(points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> Optional[float]:
+    """Return the standard deviation of the noise across surfaces in one scan; None with too few returns to tell.
+
+    `points` are the returns of the valid beams `valid` (beam indices), objects beginning at
+    `starts` (indices into them). The middle return of three neighbouring beams of one object
+    lies on the chord of the other two where the surface is flat, whatever the incidence; off
+    it by the noise across the surface, sqrt(1.5) times its standard deviation. The median
+    distance / 0.6745 is robust to the corners and edges among them.
+    """
+    object_of = np.zeros(len(valid), dtype=int)
+    object_of[starts[1:]] = 1
+    object_of = np.cumsum(object_of)
+    middle = np.arange(1, len(valid) - 1)
+    neighbours = (valid[middle + 1] - valid[middle - 1] == 2) & (object_of[middle - 1] == object_of[middle + 1])
+    middle = middle[neighbours]
+    if len(middle) < MIN_NOISE_SAMPLES:
+        return None
+    chord = points[middle + 1] - points[middle - 1]
+    offset = points[middle] - points[middle - 1]
+    across = np.abs(chord[:, 0] * offset[:, 1] - chord[:, 1] * offset[:, 0]) / np.maximum(np.hypot(*chord.T), 1e-12)
+    return float(np.median(across) / 0.6745 / math.sqrt(1.5))
+
+
 def distances_to(vertices: Ragged, point: np.ndarray) -> np.ndarray:
     """Euclidean distance from a point to each convex polygon (counter-clockwise; 0 inside)."""
     if not len(vertices):
@@ -235,6 +283,28 @@ def distances_to(vertices: Ragged, point: np.ndarray) -> np.ndarray:
     return np.where(inside, 0.0, np.minimum.reduceat(edge, starts))
 
 
-def nearest(vertices: Ragged, point: np.ndarray, limit: int) -> List[int]:
-    """Return the indices of the `limit` polygons nearest to a point, nearest first."""
-    return np.argsort(distances_to(vertices, point), kind='stable')[:limit].tolist()
+def footprint_distances(vertices: Ragged, vehicle: VehicleParams, pose: np.ndarray) -> np.ndarray:
+    """Distance from the car's footprint at `pose` (x, y, yaw of base_link) to each convex polygon.
+
+    The least of each polygon's vertices' distances to the rectangle and the rectangle's
+    corners' to the polygon: exact for polygons apart from the car, 0 for one with a vertex
+    inside it or around a corner.
+    """
+    if not len(vertices):
+        return np.zeros(0)
+    x, y, yaw = (float(c) for c in pose[:3])
+    centre = np.array(vehicle.footprint_centre(x, y, yaw))
+    heading = np.array([math.cos(yaw), math.sin(yaw)])
+    to_box = np.minimum.reduceat(box_distance(vertices.flat, centre, heading,
+                                              np.array([vehicle.length / 2, vehicle.width / 2])), vertices.start)
+    to_corners = np.min([distances_to(vertices, corner) for corner in vehicle.footprint(x, y, yaw).vertices], axis=0)
+    return np.maximum(np.minimum(to_box, to_corners), 0.0)
+
+
+def nearest_to_footprint(vertices: Ragged, vehicle: VehicleParams, pose: np.ndarray, limit: int) -> List[int]:
+    """Return the indices of the `limit` polygons nearest to the car's footprint, nearest first.
+
+    Nearness to the footprint, not to base_link: a wall ahead of a long car's bumper is nearer
+    than the walls beside its rear axle, however many pieces those make.
+    """
+    return np.argsort(footprint_distances(vertices, vehicle, pose), kind='stable')[:limit].tolist()

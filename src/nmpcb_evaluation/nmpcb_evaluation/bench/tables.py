@@ -150,7 +150,8 @@ def _run(job: tuple) -> dict:
                                      setup.vehicle))
     planner, controller = _cache[key]
     scenario = scenario_of(kind, seed, config, scale)
-    perception = SimulatedPerception(setup.lidar, setup.perception, seed, setup.perturbation) if perceived else None
+    perception = (SimulatedPerception(setup.lidar, setup.perception, seed, setup.perturbation, setup.vehicle)
+                  if perceived else None)
     record = run_closed_loop(scenario, setup.vehicle, controller, planner, sim_params=setup.sim,
                              perception=perception, perturbation=setup.perturbation)
     planner_ms = np.asarray(record.planner_ms)
