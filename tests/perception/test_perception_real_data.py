@@ -16,9 +16,8 @@ from nmpcb_evaluation.recorded import replay
 from nmpcb_perception.params import PerceptionParams
 from nmpcb_perception.pipeline import ScanToPolygons
 
-# Stated tolerances: every return within the scan's band (range_noise, or wider where the noise
-# measured in the scans is) + COVER_SLACK of a polygon boundary; each ray free of polygons up to
-# FREE_SLACK short of its return.
+# Stated tolerances: every return within range_noise + COVER_SLACK of a polygon boundary; each
+# ray free of polygons up to FREE_SLACK short of its return.
 COVER_SLACK = 0.001   # m
 FREE_SLACK = 0.001    # m
 SAMPLE_STEP = 0.05    # m between ray samples in the cross-check with nmpcb_common.geometry
@@ -50,24 +49,24 @@ def audit(recording, params):
         directions, ranges = rays_in_odom(scan, result.laser_pose)
         origin = result.laser_pose[:2]
         returns = origin + ranges[:, None] * directions
-        cover = shapes.boundary_distance(returns, within=result.band + COVER_SLACK)
-        if np.any(cover > result.band + COVER_SLACK):
+        cover = shapes.boundary_distance(returns, within=params.range_noise + COVER_SLACK)
+        if np.any(cover > params.range_noise + COVER_SLACK):
             findings['uncovered'].append((i, int(np.sum(np.isinf(cover)))))
-        worst_cover = max(worst_cover, float(np.max(cover, initial=0.0)) - result.band)
+        worst_cover = max(worst_cover, float(np.max(cover, initial=0.0)))
         crossed = shapes.crossed_by(origin, directions, ranges - FREE_SLACK)
         if crossed.any():
             findings['crossed'].append((i, int(crossed.sum())))
         if i % CROSS_CHECK_EVERY == 0:
-            findings['cross_check'] += cross_check(i, result, returns, origin, directions, ranges)
+            findings['cross_check'] += cross_check(i, result, returns, origin, directions, ranges, params)
     return results, findings, worst_cover
 
 
-def cross_check(i, result, returns, origin, directions, ranges):
+def cross_check(i, result, returns, origin, directions, ranges, params):
     """Check the same two properties through the shared ConvexPolygon, with sampled rays."""
     polygons = [o.polygon for o in result.obstacles]
     problems = []
     nearest = np.min([np.abs(p.signed_distance(returns)) for p in polygons], axis=0)
-    if np.any(nearest > result.band + COVER_SLACK):
+    if np.any(nearest > params.range_noise + COVER_SLACK):
         problems.append((i, 'uncovered'))
     steps = np.arange(0.0, ranges.max(), SAMPLE_STEP)
     along = steps[None, :] * np.ones((len(ranges), 1))
@@ -96,10 +95,9 @@ def test_every_sick_scan_is_covered_and_leaves_free_space_free(sick, sick_audit)
     results, findings, worst = sick_audit
     assert len(results) == len(sick.scans) == 2000
     assert_clean(findings)
-    assert worst <= COVER_SLACK
-    # The SICK LMS's range noise, as the scans measure it: about a centimetre.
-    noise = np.median([r.noise for r in results])
-    assert 0.005 <= noise <= 0.015
+    assert worst <= SICK_PARAMS.range_noise + COVER_SLACK
+    # The SICK LMS's noise across surfaces, as the scans measure it: about a centimetre.
+    assert 0.005 <= np.median([r.noise for r in results]) <= 0.015
 
 
 @pytest.mark.parametrize('params', [HOKUYO_PARAMS, HOKUYO_WITH_MEMORY], ids=['no-memory', 'memory'])

@@ -165,30 +165,16 @@ def test_over_max_polygons_the_ones_nearest_the_cars_footprint_are_kept_a_wall_a
     assert any(o.vertices[:, 0].min() > 5.0 for o in result.obstacles), 'the wall ahead was left out'
 
 
-def test_a_lidar_noisier_than_range_noise_is_measured_and_its_walls_stay_whole():
-    """A wall 4 m ahead, its returns with 4 cm of noise (the harsh profile's): four times range_noise's.
+def test_the_noise_across_a_surface_is_measured_from_the_scans_whatever_its_size():
+    """A wall 4 m ahead with 0.5 cm and 4 cm of noise (the kind sim's half, the harsh profile's).
 
-    The core measures the noise across the surface from the scans and widens its band to
-    noise_band_sigmas of it: the wall stays a piece or two. With the band fixed at range_noise
-    it breaks into many, each a polygon the planner and controller must take.
+    The core measures it (`range_noise_measured_m` on the node's diagnostics): what a user sets
+    range_noise against. A band narrower than the noise breaks the wall into many pieces.
     """
-    sigma = 0.04
-    half_width = sigma * math.sqrt(3.0)                    # uniform noise of that standard deviation
-    rng = np.random.default_rng(11)
-    measured, fixed = ScanToPolygons(PARAMS), ScanToPolygons(replace(PARAMS, noise_band_sigmas=0.0))
-    for _ in range(10):
-        scan = synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=half_width, rng=rng)
-        result, fixed_result = measured.process(scan), fixed.process(scan)
-    assert result.noise == pytest.approx(sigma, rel=0.2)
-    assert result.band == pytest.approx(PARAMS.noise_band_sigmas * result.noise)
-    assert result.pieces <= 2 < 3 * result.pieces <= fixed_result.pieces
-    assert fixed_result.band == PARAMS.range_noise and fixed_result.noise == 0.0
-    assert_hugs_the_returns(scan, result, band=result.band)
-
-
-def test_a_lidar_quieter_than_range_noise_keeps_the_configured_band():
-    rng = np.random.default_rng(12)
-    core = ScanToPolygons(PARAMS)
-    for _ in range(5):
-        result = core.process(synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=0.005, rng=rng))
-    assert 0.0 < result.noise < 0.005 and result.band == PARAMS.range_noise
+    for sigma in (0.005, 0.04):
+        rng = np.random.default_rng(11)
+        core = ScanToPolygons(PARAMS)
+        for _ in range(10):
+            result = core.process(synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=sigma * math.sqrt(3.0), rng=rng))
+        assert result.noise == pytest.approx(sigma, rel=0.2)
+    assert result.pieces > 10 and result.noise > PARAMS.range_noise / 2

@@ -33,13 +33,10 @@ class PerceptionParams:
     # Sensor model.
     range_noise: float = param(0.05, 'm',
                                'width of the band the returns of a flat surface fall in: polygons are this thick and '
-                               'every return lies within it of its polygon (the least: see noise_band_sigmas)')
-    noise_band_sigmas: float = param(4.0, '',
-                                     'the band is also at least this many standard deviations of the noise measured '
-                                     'in the scans (across the surfaces: each return against the chord of its '
-                                     'neighbours, smoothed over noise_smoothing scans): a LiDAR noisier than '
-                                     'range_noise says keeps its walls whole; 0 = range_noise alone')
-    noise_smoothing: float = param(5.0, '', 'scans over which the measured noise is averaged (exponentially)')
+                               'every return lies within it of its polygon (compare the diagnostic '
+                               'range_noise_measured_m: the noise across surfaces the scans show)')
+    noise_smoothing: float = param(5.0, '', 'scans over which the measured noise across surfaces (a diagnostic) is '
+                                   'averaged, exponentially')
 
     # Segmentation (adaptive breakpoint, Borges & Aldon) and split-and-merge.
     breakpoint_distance: float = param(0.1, 'm',
@@ -71,8 +68,8 @@ class PerceptionParams:
     def __post_init__(self):
         positive = ('range_noise', 'breakpoint_distance', 'breakpoint_min_incidence',
                     'odom_buffer_duration', 'odom_wait_period', 'reobserve_distance', 'marker_line_width')
-        if self.noise_band_sigmas < 0 or self.noise_smoothing < 1:
-            raise ValueError('noise_band_sigmas must be >= 0 and noise_smoothing >= 1')
+        if self.noise_smoothing < 1:
+            raise ValueError('noise_smoothing must be >= 1')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')

@@ -145,7 +145,6 @@ class PerceptionNode(Node):
         d.set('polygons_before_cap', result.total)
         d.set('polygons_from_this_scan', result.pieces)
         d.set('range_noise_measured_m', result.noise)
-        d.set('band_m', result.band)
         d.set('remembered_polygons', stats.remembered_polygons)
         d.set('remembered_points', stats.remembered_points)
         d.set('remembered_dropped_crossing_free_space', stats.dropped_crossing_free_space)

@@ -49,8 +49,7 @@ class ScanResult:
     total: int = 0                         # polygons before the max_polygons cap
     laser_pose: Optional[np.ndarray] = None
     tracks: ObstacleTracks = field(default_factory=ObstacleTracks.empty)   # of the published obstacles
-    band: float = 0.0                      # m, the band the returns of a surface were taken to fall in
-    noise: float = 0.0                     # m, the range noise measured so far (standard deviation)
+    noise: float = 0.0                     # m, the noise across surfaces measured so far (standard deviation)
 
 
 class ScanToPolygons:
@@ -66,7 +65,7 @@ class ScanToPolygons:
         self._last_stamp = -math.inf
         self._directions_key = None
         self._directions = None
-        self.noise = 0.0                    # m, the measured range noise (0 before the first scan)
+        self.noise = 0.0                    # m, the measured noise across surfaces (0 before it is measured)
 
     def add_odometry(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
         """Buffer a base_link pose in odom; returns why it was refused, or None."""
@@ -108,8 +107,8 @@ class ScanToPolygons:
         apart = (no_return_before[1:] - no_return_before[:-1] > 0) | \
             (valid[1:] - valid[:-1] > p.breakpoint_max_skipped_beams + 1)
         starts = cluster_starts(points, r, phi, apart, p.breakpoint_distance, p.breakpoint_min_incidence)
-        band = self._band(points, valid, starts)
-        first, last = split_and_merge(points, starts, band)
+        self._measure_noise(points, valid, starts)
+        first, last = split_and_merge(points, starts, p.range_noise)
         idx, owner = expand_ranges(first, last)
 
         view = self._view(scan, beams, directions, valid, points, starts, first)
@@ -118,10 +117,9 @@ class ScanToPolygons:
             ends = np.empty_like(starts)
             ends[:-1] = starts[1:]
             ends[-1:] = len(valid)
-            clusters = clusters_in_odom(points, starts, ends, laser, band, scan.angle_increment,
+            clusters = clusters_in_odom(points, starts, ends, laser, p.range_noise, scan.angle_increment,
                                         seen_whole(view, valid, starts, ends))
             update = self.tracker.update(clusters, scan.stamp)
-        self.memory.band = self.memory.thickness = band
         every = self.memory.update(points[idx], owner, len(first), view, laser, robot[:2], scan.stamp,
                                    forget=None if update is None else update.zones)
         chosen = nearest_to_footprint(every.vertices, self.vehicle, robot, p.max_polygons)
@@ -129,21 +127,18 @@ class ScanToPolygons:
             self._tracks_of(every.ids, chosen, np.searchsorted(starts, first, side='right') - 1, update)
         return ScanResult(scan.stamp, obstacles=every.polygons(chosen), points_kept=len(valid),
                           dropped=beams.dropped, pieces=len(first), total=len(every.ids), laser_pose=laser,
-                          tracks=tracks, band=band, noise=self.noise)
+                          tracks=tracks, noise=self.noise)
 
-    def _band(self, points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> float:
-        """Return this scan's band: range_noise, or noise_band_sigmas of the measured noise if wider.
+    def _measure_noise(self, points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> None:
+        """Fold this scan's noise across the surfaces (`range_noise_of`) into `noise`, over noise_smoothing scans.
 
-        The noise is measured across the surfaces, each return against the chord of its two
-        neighbours (`range_noise_of`), and smoothed over noise_smoothing scans.
+        What a user sets range_noise from: a band narrower than the noise breaks walls into many
+        pieces (docs/benchmarks.md, "A LiDAR noisier than range_noise").
         """
-        p = self.params
-        if p.noise_band_sigmas == 0:
-            return p.range_noise
         measured = range_noise_of(points, valid, starts)
         if measured is not None:
-            self.noise = measured if self.noise == 0 else self.noise + (measured - self.noise) / p.noise_smoothing
-        return max(p.range_noise, p.noise_band_sigmas * self.noise)
+            smoothing = self.params.noise_smoothing
+            self.noise = measured if self.noise == 0 else self.noise + (measured - self.noise) / smoothing
 
     def _tracks_of(self, ids: np.ndarray, chosen: List[int], piece_cluster: np.ndarray,
                    update: TrackUpdate) -> ObstacleTracks:
