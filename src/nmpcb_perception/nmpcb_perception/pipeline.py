@@ -132,8 +132,8 @@ class ScanToPolygons:
     def _measure_noise(self, points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> None:
         """Fold this scan's noise across the surfaces (`range_noise_of`) into `noise`, over noise_smoothing scans.
 
-        What a user sets range_noise from: a band narrower than the noise breaks walls into many
-        pieces (docs/benchmarks.md, "A LiDAR noisier than range_noise").
+        What a user compares range_noise with: a band much narrower than the noise breaks walls
+        into many pieces (docs/benchmarks.md, "`harsh` alone in the graph").
         """
         measured = range_noise_of(points, valid, starts)
         if measured is not None:
