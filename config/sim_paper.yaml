@@ -76,7 +76,8 @@ scan_to_polygons:
     odom_queue_depth: 100                       # odometry messages held for the next scan (taken at each scan): at least the odometry rate times the longest time between scans
     odom_wait_period: 0.01                      # s, a scan newer than that looks again this often for the odometry that covers it, until the next scan
     range_noise: 0.06                           # m, width of the band the returns of a flat surface fall in: polygons are this thick and every return lies within it of its polygon (compare the diagnostic range_noise_measured_m: the noise across surfaces the scans show)
-    noise_smoothing: 5.0                        # scans over which the measured noise across surfaces (the diagnostic range_noise_measured_m) is averaged, exponentially
+    noise_smoothing: 5.0                        # measurements over which the measured noise across surfaces (the diagnostic range_noise_measured_m) is averaged, exponentially
+    noise_interval: 10                          # the noise across surfaces (a diagnostic) is measured on one scan in this many
     breakpoint_distance: 0.1                    # m, gap between neighbouring returns that always separates objects, at range 0
     breakpoint_min_incidence: 0.174532925199    # rad, shallowest beam-to-surface angle at which a surface stays one object; the gap threshold grows with range from it
     breakpoint_max_skipped_beams: 2             # most neighbouring beams without a valid return that one object may span (dropouts)

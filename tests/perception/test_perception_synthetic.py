@@ -168,13 +168,18 @@ def test_over_max_polygons_the_ones_nearest_the_cars_footprint_are_kept_a_wall_a
 def test_the_noise_across_a_surface_is_measured_from_the_scans_whatever_its_size():
     """A wall 4 m ahead with 0.5 cm and 4 cm of noise (the kind sim's half, the harsh profile's).
 
-    The core measures it (`range_noise_measured_m` on the node's diagnostics): what a user sets
-    range_noise against. A band narrower than the noise breaks the wall into many pieces.
+    The core measures it (`range_noise_measured_m` on the node's diagnostics), on the first scan
+    and one in noise_interval after it: what a user sets range_noise against. A band narrower
+    than the noise breaks the wall into many pieces.
     """
+    every = PARAMS.noise_interval
     for sigma in (0.005, 0.04):
         rng = np.random.default_rng(11)
         core = ScanToPolygons(PARAMS)
-        for _ in range(10):
+        noise = []
+        for _ in range(5 * every):
             result = core.process(synthetic_scan([wall(-3.0, 4.0, 3.0, 4.0)], noise=sigma * math.sqrt(3.0), rng=rng))
+            noise.append(result.noise)
+        assert noise[0] > 0 and len(set(noise[:every])) == 1 and noise[every] != noise[0]
         assert result.noise == pytest.approx(sigma, rel=0.2)
     assert result.pieces > 10 and result.noise > PARAMS.range_noise / 2

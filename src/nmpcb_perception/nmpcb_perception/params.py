@@ -35,8 +35,10 @@ class PerceptionParams:
                                'width of the band the returns of a flat surface fall in: polygons are this thick and '
                                'every return lies within it of its polygon (compare the diagnostic '
                                'range_noise_measured_m: the noise across surfaces the scans show)')
-    noise_smoothing: float = param(5.0, '', 'scans over which the measured noise across surfaces (a diagnostic) is '
-                                   'averaged, exponentially')
+    noise_smoothing: float = param(5.0, '', 'measurements over which the measured noise across surfaces (a '
+                                   'diagnostic) is averaged, exponentially')
+    noise_interval: int = param(10, '', 'the noise across surfaces (a diagnostic) is measured on one scan in this '
+                                'many')
 
     # Segmentation (adaptive breakpoint, Borges & Aldon) and split-and-merge.
     breakpoint_distance: float = param(0.1, 'm',
@@ -70,6 +72,8 @@ class PerceptionParams:
                     'odom_buffer_duration', 'odom_wait_period', 'reobserve_distance', 'marker_line_width')
         if self.noise_smoothing < 1:
             raise ValueError('noise_smoothing must be >= 1')
+        if self.noise_interval < 1:
+            raise ValueError('noise_interval must be >= 1')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)}')

@@ -66,6 +66,7 @@ class ScanToPolygons:
         self._directions_key = None
         self._directions = None
         self.noise = 0.0                    # m, the measured noise across surfaces (0 before it is measured)
+        self._scans_to_noise = 0            # scans until the next measurement of it
 
     def add_odometry(self, stamp: float, x: float, y: float, yaw: float) -> Optional[str]:
         """Buffer a base_link pose in odom; returns why it was refused, or None."""
@@ -130,11 +131,16 @@ class ScanToPolygons:
                           tracks=tracks, noise=self.noise)
 
     def _measure_noise(self, points: np.ndarray, valid: np.ndarray, starts: np.ndarray) -> None:
-        """Fold this scan's noise across the surfaces (`range_noise_of`) into `noise`, over noise_smoothing scans.
+        """Fold the noise across the surfaces (`range_noise_of`) of one scan in noise_interval into `noise`.
 
         What a user compares range_noise with: a band much narrower than the noise breaks walls
-        into many pieces (docs/benchmarks.md, "`harsh` alone in the graph").
+        into many pieces (docs/benchmarks.md, "`harsh` alone in the graph"). Averaged over
+        noise_smoothing measurements.
         """
+        if self._scans_to_noise > 0:
+            self._scans_to_noise -= 1
+            return
+        self._scans_to_noise = self.params.noise_interval - 1
         measured = range_noise_of(points, valid, starts)
         if measured is not None:
             smoothing = self.params.noise_smoothing
