@@ -81,6 +81,11 @@ class VehicleParams:
 SETTLED = 0.01
 
 
+def lag_closes(dt: float, lag: float) -> float:
+    """Return the share of the gap to a held setpoint that a first-order lag of `lag` [s] closes in `dt` (1 without)."""
+    return 1.0 if lag == 0 else -math.expm1(-dt / lag)
+
+
 def lag_speed(speed: float, max_accel: float, lag: float) -> float:
     """Return the speed below which a stop from `speed` brakes behind the lag `lag` [s], not at the limit."""
     return min(abs(speed), lag * max_accel)

@@ -29,7 +29,7 @@ import numpy as np
 from nmpcb_common.geometry import ConvexPolygon, wrap_angle
 from nmpcb_common.obstacles import ObstacleSet, PackedPolygons
 from nmpcb_common.tracks_cdr import ObstacleTracks
-from nmpcb_common.vehicle import SETTLED, VehicleParams, lag_speed, stopping_distance, stopping_time
+from nmpcb_common.vehicle import SETTLED, VehicleParams, lag_closes, lag_speed, stopping_distance, stopping_time
 from nmpcb_controller.ocp import (
     FEASIBLE_STATUS,
     PAD_OFFSET,
@@ -162,8 +162,7 @@ def predict_state(vehicle: VehicleParams, state: np.ndarray, start: float, end: 
         target, steer = (active[-1][1], active[-1][2]) if active else (v, 0.0)
         upcoming = [c[0] for c in commands if c[0] > t + 1e-9]
         h = min(PREDICTION_STEP, end - t, (upcoming[0] - t) if upcoming else math.inf)
-        reached = 1.0 if lag == 0 else -math.expm1(-h / lag)
-        dv = float(np.clip((target - v) * reached, -vehicle.max_accel * h, vehicle.max_accel * h))
+        dv = float(np.clip((target - v) * lag_closes(h, lag), -vehicle.max_accel * h, vehicle.max_accel * h))
         mean_v = v + dv / 2
         x, y = x + mean_v * math.cos(theta) * h, y + mean_v * math.sin(theta) * h
         theta += mean_v * math.tan(steer) / vehicle.wheelbase * h
@@ -185,7 +184,7 @@ def last_command_stop(vehicle: VehicleParams, state: np.ndarray, speed: float, s
     # s at the limit: until the speed is tracked, or behind a lag until the lag is the slower.
     reached = min(hold, max(abs(speed - v0) - lag * vehicle.max_accel, 0.0) / vehicle.max_accel)
     v_end = v0 + accel * reached
-    v_hold = v_end + (speed - v_end) * -math.expm1(-(hold - reached) / lag) if lag > 0 else v_end
+    v_hold = v_end + (speed - v_end) * lag_closes(hold - reached, lag) if lag > 0 else v_end
     top = max(abs(v0), abs(v_hold))
     t = np.linspace(0.0, hold, max(1, math.ceil(top * hold / spacing)) + 1)[1:] if hold > 0 else np.zeros(0)
     ramp = np.minimum(t, reached)
@@ -723,7 +722,7 @@ class MpcController:
         accel = float(np.clip(u[0], -veh.max_accel, veh.max_accel))
         speed = state[2] + accel * dt
         if self.lag > 0:
-            lead = state[2] + accel * dt / -math.expm1(-dt / self.lag)
+            lead = state[2] + accel * dt / lag_closes(dt, self.lag)
             speed = lead if lead * speed > 0 else 0.0
         return (float(np.clip(speed, veh.min_speed, veh.max_speed)),
                 float(np.clip(u[1], -veh.max_steer, veh.max_steer)))

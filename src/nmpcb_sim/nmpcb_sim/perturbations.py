@@ -19,6 +19,7 @@ import numpy as np
 
 from nmpcb_common.geometry import wrap_angle
 from nmpcb_common.params import param
+from nmpcb_common.vehicle import lag_closes
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,7 @@ def lagged_accel(speed: float, target: float, dt: float, time_constant: float, m
     1 - 1/e (63 %) of its size after one time constant; within +-max_accel. With no time
     constant the speed reaches the target in the step (the kind car's response).
     """
-    reached = 1.0 if time_constant == 0.0 else -math.expm1(-dt / time_constant)
-    return float(np.clip((target - speed) * reached / dt, -max_accel, max_accel))
+    return float(np.clip((target - speed) * lag_closes(dt, time_constant) / dt, -max_accel, max_accel))
 
 
 def through_backlash(wheel: float, servo: float, backlash: float) -> float:
