@@ -1,8 +1,7 @@
-"""Shared pieces of the bag tests: sample messages, a bag written from them, and ROS domain ids.
+"""Shared pieces of the bag tests: sample messages, a bag written from them, a ROS child's environment.
 
 The module is imported by name: a second conftest module would clash with the other suites'
-conftest.py files. The domain ids these tests use are 70-79, so they never meet other suites
-running at the same time.
+conftest.py files.
 """
 from __future__ import annotations
 
@@ -22,15 +21,6 @@ ROSBAG2_FILES = Path(__file__).resolve().parents[1] / 'data' / 'rosbag2'
 # The real LiDAR recordings, where nmpcb_evaluation.recorded finds them (None when missing).
 FR079 = recording_path(SICK_BAG)
 CCNY = recording_path(HOKUYO_BAG)
-
-# One domain per test module that starts ROS, offset by pid so two pytest runs of this suite
-# at once do not share one either.
-DOMAINS = {'recorder': 70, 'replay': 73, 'disk_full': 76}
-
-
-def domain(name: str) -> int:
-    return DOMAINS[name] + os.getpid() % 3
-
 
 # The repository cannot ship the Freiburg recording (its README says how to make it).
 needs_fr079 = pytest.mark.skipif(FR079 is None, reason=f'{SICK_BAG} not available (made from its public log)')

@@ -225,9 +225,9 @@ def test_bags_we_cannot_read_say_why(tmp_path, change, message):
         Bag(folder)
 
 
-def test_cli_prints_bag_errors_without_a_traceback(tmp_path):
+def test_cli_prints_bag_errors_without_a_traceback(tmp_path, ros_domain):
     result = subprocess.run([PYTHON, '-m', 'nmpcb_bringup.cli', 'replay', str(tmp_path)],
-                            env=subprocess_env(79), capture_output=True, text=True, timeout=60)
+                            env=subprocess_env(ros_domain), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert 'neither metadata.yaml nor any .mcap' in result.stderr
     assert 'Traceback' not in result.stderr

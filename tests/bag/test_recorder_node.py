@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from bag_testkit import PYTHON, FullDisk, domain, fields, sample_messages, subprocess_env
+from bag_testkit import PYTHON, FullDisk, fields, sample_messages, subprocess_env
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -49,7 +49,7 @@ def rosbags_counts(path: Path) -> dict:
 def test_records_live_topics_until_sigint(tmp_path):
     out = tmp_path / 'live'
     messages = sample_messages(count=15)
-    with Graph(config=None, domain_id=domain('recorder')) as graph:
+    with Graph(config=None) as graph:
         publishers = {'/scan': graph.publisher('scan', LaserScan, SENSOR_QOS),
                       '/odom': graph.publisher('odom', Odometry, RELIABLE_QOS)}
         graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
@@ -91,7 +91,7 @@ def test_records_live_topics_until_sigint(tmp_path):
 def test_sigkill_loses_at_most_the_last_second(tmp_path):
     out = tmp_path / 'killed'
     sent = []   # (monotonic time, stamp sec)
-    with Graph(config=None, domain_id=domain('recorder') + 1) as graph:
+    with Graph(config=None) as graph:
         odom = graph.publisher('odom', Odometry, RELIABLE_QOS)
         # The shipped parameter file goes through rcl's YAML parser; -p overrides win.
         graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
@@ -120,7 +120,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
 
 def test_a_best_effort_publisher_joining_later_is_recorded_too(tmp_path):
     out = tmp_path / 'mixed'
-    with Graph(config=None, domain_id=domain('recorder') + 1) as graph:
+    with Graph(config=None) as graph:
         reliable = graph.publisher('odom', Odometry, RELIABLE_QOS)
         graph.start('mcap_recorder', 'nmpcb_bag.recorder_node', params={
             'output': str(out), 'topics': 'odom', 'discovery_period': 0.2})
@@ -152,9 +152,9 @@ def test_shipped_parameter_file_holds_every_parameter_with_its_default():
         f.name: f.default for f in dataclasses.fields(RecorderParams)}
 
 
-def test_disk_full_stops_recording_and_reports_it(tmp_path):
+def test_disk_full_stops_recording_and_reports_it(tmp_path, ros_domain):
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain('disk_full'))
+    rclpy.init(context=context, domain_id=ros_domain)
     FullDisk.room = 100_000   # room for a few flushed chunks of scans before it fills
     diagnostics = []
     try:
@@ -191,18 +191,18 @@ def test_disk_full_stops_recording_and_reports_it(tmp_path):
     assert bag.topics['/scan'].message_count > 0
 
 
-def test_bad_parameters_are_reported_without_a_traceback(tmp_path):
+def test_bad_parameters_are_reported_without_a_traceback(tmp_path, ros_domain):
     result = subprocess.run(
         [PYTHON, '-m', 'nmpcb_bag.recorder_node', '--ros-args', '-p',
          f'output:={tmp_path / "never"}', '-p', 'compression:=gzip', '-p', 'topics:=scan 3d'],
-        env=subprocess_env(domain('recorder') + 2), capture_output=True, text=True, timeout=60)
+        env=subprocess_env(ros_domain), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert 'mcap_recorder: ' in result.stderr and 'Traceback' not in result.stderr
     assert not (tmp_path / 'never').exists()
 
 
-def test_cli_records_until_ctrl_c_and_refuses_an_existing_folder(tmp_path):
-    env = subprocess_env(domain('recorder') + 2)
+def test_cli_records_until_ctrl_c_and_refuses_an_existing_folder(tmp_path, ros_domain):
+    env = subprocess_env(ros_domain)
     (tmp_path / 'taken').mkdir()
     (tmp_path / 'taken' / 'x').write_text('')
     refused = subprocess.run([PYTHON, '-m', 'nmpcb_bringup.cli', 'record', '-o',
@@ -212,10 +212,10 @@ def test_cli_records_until_ctrl_c_and_refuses_an_existing_folder(tmp_path):
     assert 'Traceback' not in refused.stderr
 
     out = tmp_path / 'cli'
-    with Graph(config=None, domain_id=domain('recorder') + 2) as graph:
+    with Graph(config=None) as graph:
         odom = graph.publisher('odom', Odometry, RELIABLE_QOS)
         proc = subprocess.Popen([PYTHON, '-m', 'nmpcb_bringup.cli', 'record', '-o', str(out),
-                                 '--compression', 'zstd', 'odom'], env=env,
+                                 '--compression', 'zstd', 'odom'], env=subprocess_env(graph.domain_id),
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             wait_until(lambda: odom.get_subscription_count(), 20, 'nmpcb record to subscribe')

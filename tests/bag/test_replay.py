@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 
-from bag_testkit import FR079, domain, fields, needs_fr079, sample_messages, write_sample_bag
+from bag_testkit import FR079, fields, needs_fr079, sample_messages, write_sample_bag
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -34,7 +34,7 @@ def spaced_messages():
 def test_replay_reproduces_the_topic_sequence_at_the_recorded_pace(tmp_path):
     messages = spaced_messages()
     write_sample_bag(tmp_path / 'b', messages)
-    with Graph(config=None, domain_id=domain('replay')) as graph:
+    with Graph(config=None) as graph:
         inboxes = {t: graph.subscribe(t.lstrip('/'), cls, SENSOR_QOS if t == '/scan'
                                       else RELIABLE_QOS) for t, cls in TYPES.items()}
         graph.start('mcap_replay', 'nmpcb_bag.replay',
@@ -88,7 +88,7 @@ def test_latched_topic_reaches_a_late_subscriber(tmp_path):
     writer.close()
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    with Graph(config=None, domain_id=domain('replay') + 1) as graph:
+    with Graph(config=None) as graph:
         graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(tmp_path / 'latched'), 'loop': True, 'delay': 0.0})
         time.sleep(1.0)
@@ -104,7 +104,7 @@ def test_real_sick_scans_replay_remapped(tmp_path):
         recorded.append(fields(msg))
         if len(recorded) == 300:
             break
-    with Graph(config=None, domain_id=domain('replay') + 2) as graph:
+    with Graph(config=None) as graph:
         # Reliable, as the replay offers it (the bag recorded no QoS): none may be lost.
         front = graph.subscribe('front/scan', LaserScan, RELIABLE_QOS)
         graph.start('mcap_replay', 'nmpcb_bag.replay',
@@ -124,7 +124,7 @@ def test_real_sick_scans_replay_remapped(tmp_path):
 def test_sick_recording_into_the_perception_node_gives_obstacles():
     """The documented use: real LiDAR + odometry from a bag into scan_to_polygons."""
     from visualization_msgs.msg import Marker, MarkerArray
-    with Graph(domain_id=domain('replay') + 1) as graph:
+    with Graph() as graph:
         graph.start('scan_to_polygons', 'nmpcb_perception.perception_node')
         graph.start('mcap_replay', 'nmpcb_bag.replay',
                     params={'bag': str(FR079), 'rate': 5.0, 'wait_for_subscribers': 20.0})

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from nmpcb_bringup import cli
-from nmpcb_bringup.launcher import ros_environment
+from nmpcb_bringup.launcher import OWN_DOMAINS, own_domain, ros_environment
 from nmpcb_common.config import config_path
-from nmpcb_evaluation.bench import graph, tables
+from nmpcb_evaluation.bench import tables
 
 # What differs from one run of a job to the next: the time it took.
 TIMING_KEYS = {'planner_ms', 'controller_ms', 'max_step_ms'}
@@ -135,11 +135,10 @@ def test_the_dataset_made_on_the_cluster_is_the_local_one_written_here(cluster, 
 
 
 def test_graph_runs_at_once_on_one_machine_hold_different_domains():
-    with graph.own_domain() as first, graph.own_domain() as second:
-        assert first != second
-        assert {first, second} <= set(range(graph.FIRST_DOMAIN, graph.FIRST_DOMAIN + graph.DOMAINS))
+    with own_domain() as first, own_domain() as second:
+        assert first != second and {first, second} <= set(OWN_DOMAINS)
         # Another process (another worker's graph) cannot take either.
-        taken = _python('from nmpcb_evaluation.bench import graph\nwith graph.own_domain() as d: print(d)')
+        taken = _python('from nmpcb_bringup.launcher import own_domain\nwith own_domain() as d: print(d)')
         assert int(taken.stdout) not in (first, second), taken.stderr[-2000:]
 
 

@@ -40,14 +40,14 @@ def test_every_package_installs_its_marker_manifest_and_executables(workspace):
     assert list((install / 'nmpcb_sim' / 'lib').glob('python3*/site-packages/nmpcb_sim/scenarios/default.yaml'))
 
 
-def test_installed_simulator_runs_from_the_sourced_workspace(workspace):
+def test_installed_simulator_runs_from_the_sourced_workspace(workspace, ros_domain):
     install = workspace / 'install'
     exe = install / 'nmpcb_sim' / 'lib' / 'nmpcb_sim' / 'ackermann_sim'
     params = install / 'nmpcb_bringup' / 'share' / 'nmpcb_bringup' / 'config' / 'sim_paper.yaml'
     script = (f'. {install}/setup.bash && '
               f'python -c "import nmpcb_sim, sys; print(nmpcb_sim.__file__)" && '
               f'timeout -s INT 6 {exe} --ros-args --params-file {params} -r __node:=ackermann_sim; true')
-    env = ros_environment(domain_id=5)
+    env = ros_environment(domain_id=ros_domain)
     env['PATH'] = f'{VENV_BIN}:{env["PATH"]}'
     result = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True, timeout=60)
     out = result.stdout + result.stderr

@@ -19,10 +19,10 @@ RECORDER_DISCOVERY_PERIOD_S = 1.0   # mcap_recorder.discovery_period
 
 
 @pytest.mark.slow
-def test_demo_drives_the_default_scenario_to_the_goal_and_checks_its_bag(tmp_path):
+def test_demo_drives_the_default_scenario_to_the_goal_and_checks_its_bag(tmp_path, ros_domain):
     out = tmp_path / 'run'
     proc = subprocess.run([sys.executable, '-m', 'nmpcb_bringup.cli', 'demo', '--out', str(out)],
-                          env=ros_environment(domain_id=50), capture_output=True, text=True, timeout=400)
+                          env=ros_environment(domain_id=ros_domain), capture_output=True, text=True, timeout=400)
     summary = json.loads((out / 'summary.json').read_text())
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert summary['outcome'] == 'goal_reached'

@@ -27,9 +27,9 @@ def test_environment_keeps_ros_on_loopback_and_off_the_default_domain(monkeypatc
     assert ros_environment()['ROS_DOMAIN_ID'] == '17'
 
 
-def test_logs_are_prefixed_and_all_children_stop_together():
+def test_logs_are_prefixed_and_all_children_stop_together(ros_domain):
     out = io.StringIO()
-    with ProcessGroup(ros_environment(domain_id=6), output=out) as group:
+    with ProcessGroup(ros_environment(domain_id=ros_domain), output=out) as group:
         group.start(NodeSpec('ackermann_sim', 'nmpcb_sim.sim_node'))
         assert group.wait(lambda: 'scenario' in out.getvalue(), timeout=30)
         codes = group.stop()
@@ -37,13 +37,13 @@ def test_logs_are_prefixed_and_all_children_stop_together():
     assert any(line.startswith('[ackermann_sim] ') for line in out.getvalue().splitlines())
 
 
-def test_a_background_node_runs_at_a_lower_priority_than_the_rest():
+def test_a_background_node_runs_at_a_lower_priority_than_the_rest(ros_domain):
     from nmpcb_bringup.graph import RECORDER, RECORDER_NICENESS, GraphChoice, build_graph
     from nmpcb_common.config import config_path
     specs = {s.name: s for s in build_graph(GraphChoice(config_path('sim_paper'), record_dir=Path('bag')), True)}
     assert specs[RECORDER].niceness == RECORDER_NICENESS > 0
     assert all(s.niceness == 0 for name, s in specs.items() if name != RECORDER)
-    with ProcessGroup(ros_environment(domain_id=6), output=io.StringIO()) as group:
+    with ProcessGroup(ros_environment(domain_id=ros_domain), output=io.StringIO()) as group:
         plain = group.start(NodeSpec('ackermann_sim', 'nmpcb_sim.sim_node'))
         background = group.start(NodeSpec('dubins_planner', 'nmpcb_planner.dubins_node', niceness=RECORDER_NICENESS))
         assert os.getpriority(os.PRIO_PROCESS, background.pid) - os.getpriority(os.PRIO_PROCESS, plain.pid) \
@@ -51,20 +51,20 @@ def test_a_background_node_runs_at_a_lower_priority_than_the_rest():
         group.stop()
 
 
-def test_a_dying_child_ends_the_wait():
-    with ProcessGroup(ros_environment(domain_id=6), output=io.StringIO()) as group:
+def test_a_dying_child_ends_the_wait(ros_domain):
+    with ProcessGroup(ros_environment(domain_id=ros_domain), output=io.StringIO()) as group:
         group.start(NodeSpec('ackermann_sim', 'nmpcb_sim.sim_node', parameters={'scenario': '/no/such.yaml'}))
         assert not group.wait(lambda: False, timeout=30)
         assert group.dead()['ackermann_sim'] != 0
         assert crashed(group.stop()) != {}
 
 
-def test_a_killed_launcher_leaves_no_orphans_and_its_recorder_closes_the_bag(tmp_path):
+def test_a_killed_launcher_leaves_no_orphans_and_its_recorder_closes_the_bag(tmp_path, ros_domain):
     pidfile, bag = tmp_path / 'child.pid', tmp_path / 'bag'
     script = textwrap.dedent(f'''
         import io, time
         from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, ros_environment
-        group = ProcessGroup(ros_environment(domain_id=6), output=io.StringIO())
+        group = ProcessGroup(ros_environment(domain_id={ros_domain}), output=io.StringIO())
         proc = group.start(NodeSpec('mcap_recorder', 'nmpcb_bag.recorder_node', parameters={{'output': {str(bag)!r}}}))
         open({str(pidfile)!r}, 'w').write(str(proc.pid))
         time.sleep(60)
@@ -91,11 +91,11 @@ def test_a_killed_launcher_leaves_no_orphans_and_its_recorder_closes_the_bag(tmp
     assert next(bag.glob('*.mcap')).read_bytes().endswith(MCAP_MAGIC)
 
 
-def test_the_parent_death_signal_again_and_again_still_lets_the_recorder_close_its_bag(tmp_path):
+def test_the_parent_death_signal_again_and_again_still_lets_the_recorder_close_its_bag(tmp_path, ros_domain):
     # The kernel sends it again each time the orphan passes to another of the dying launcher's
     # threads; as SIGTERM, the second one exited at once and left the bag without its footer.
     bag = tmp_path / 'bag'
-    with ProcessGroup(ros_environment(domain_id=6), output=io.StringIO()) as group:
+    with ProcessGroup(ros_environment(domain_id=ros_domain), output=io.StringIO()) as group:
         recorder = group.start(NodeSpec('mcap_recorder', 'nmpcb_bag.recorder_node', parameters={'output': str(bag)}))
         assert group.wait(lambda: any(bag.glob('*.mcap')), timeout=30) or pytest.fail('no bag')
         time.sleep(1.0)

@@ -12,9 +12,9 @@ from nmpcb_common.node import Diagnostics
 
 
 @pytest.fixture
-def context():
+def context(ros_domain):
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=46)
+    rclpy.init(context=context, domain_id=ros_domain)
     try:
         yield context
     finally:

@@ -26,8 +26,8 @@ spin_node(Hanging)
 """
 
 
-def test_a_hung_teardown_ends_the_process_after_the_nodes_own_last_work(tmp_path):
-    proc = subprocess.Popen([sys.executable, '-c', NODE], env=ros_environment(domain_id=61),
+def test_a_hung_teardown_ends_the_process_after_the_nodes_own_last_work(tmp_path, ros_domain):
+    proc = subprocess.Popen([sys.executable, '-c', NODE], env=ros_environment(domain_id=ros_domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == 'spinning'
     signalled = time.monotonic()
@@ -40,10 +40,10 @@ def test_a_hung_teardown_ends_the_process_after_the_nodes_own_last_work(tmp_path
     assert took < 4.0                 # the teardown's deadline, not the node's 60 s
 
 
-def test_a_hung_last_work_of_the_node_exits_hard_saying_where():
+def test_a_hung_last_work_of_the_node_exits_hard_saying_where(ros_domain):
     hung_finish = NODE.replace("print('finished', flush=True)", 'time.sleep(60)').replace(
         'time.sleep(60)               # as rclpy', 'pass  # as rclpy')
-    proc = subprocess.Popen([sys.executable, '-c', hung_finish], env=ros_environment(domain_id=61),
+    proc = subprocess.Popen([sys.executable, '-c', hung_finish], env=ros_environment(domain_id=ros_domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == 'spinning'
     proc.send_signal(signal.SIGINT)

@@ -53,7 +53,7 @@ def straight_plan(graph, start_x, goal_x, speed, y=0.0) -> Path:
 def test_drives_past_an_obstacle_to_the_goal_without_contact(tmp_path):
     scenario = tmp_path / 'pass_the_box.yaml'
     scenario.write_text(SCENARIO)
-    with Graph(domain_id=81) as graph:
+    with Graph() as graph:
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node',
                     params={'scenario': str(scenario), 'publish_ground_truth_obstacles': True})
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
@@ -73,7 +73,7 @@ def test_brakes_when_odometry_or_obstacle_sets_stop():
     from nmpcb_common.marker_cdr import encode_obstacles
     from nmpcb_common.node import LATEST_QOS
 
-    with Graph(domain_id=82) as graph:
+    with Graph() as graph:
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         odom_pub = graph.publisher('odom', Odometry)
         plan_pub = graph.publisher('plan', Path)
@@ -115,7 +115,7 @@ def test_damaged_and_unusable_obstacle_sets_are_counted():
     from nmpcb_common.marker_cdr import encode_obstacles
     from nmpcb_common.node import LATEST_QOS, RELIABLE_QOS
 
-    with Graph(domain_id=83) as graph:
+    with Graph() as graph:
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         graph.wait_for('cmd_vel', TwistStamped, timeout=30)
         obstacles = graph.publisher('obstacles', MarkerArray, LATEST_QOS)
@@ -139,7 +139,7 @@ def test_damaged_odometry_and_plans_are_counted_and_the_car_brakes():
 
     from nmpcb_common.node import LATEST_QOS, RELIABLE_QOS
 
-    with Graph(domain_id=84) as graph:
+    with Graph() as graph:
         graph.start('mpc_controller', 'nmpcb_controller.controller_node', params=TEST_CONTROLLER_PARAMS)
         graph.wait_for('cmd_vel', TwistStamped, timeout=30)
         odom = graph.publisher('odom', Odometry, RELIABLE_QOS)

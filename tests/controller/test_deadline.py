@@ -36,13 +36,13 @@ def test_a_late_step_that_raised_raises_at_the_next_call():
 
 
 @pytest.fixture
-def node():
+def node(ros_domain):
     """Return a controller node in this process on its own context, stepped by hand or by an executor here."""
     import rclpy
 
     from nmpcb_controller.controller_node import ControllerNode
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=47)
+    rclpy.init(context=context, domain_id=ros_domain)
     controller = None
     try:
         controller = ControllerNode(context=context)

@@ -20,7 +20,7 @@ def _controller_value(msg: DiagnosticArray, key: str):
 def test_a_head_on_walker_in_the_graph_makes_the_car_pass_without_contact(tmp_path):
     scenario = tmp_path / 'head_on_walker.yaml'
     scenario.write_text(HEAD_ON_WALKER)
-    with Graph(domain_id=88, log_dir=tmp_path) as graph:
+    with Graph(log_dir=tmp_path) as graph:
         graph.subscribe('diagnostics', DiagnosticArray)
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': str(scenario)})
         graph.start('scan_to_polygons', 'nmpcb_perception.perception_node')

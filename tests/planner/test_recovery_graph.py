@@ -16,9 +16,9 @@ import pytest
 from nmpcb_bag.check import load_run, true_track
 from nmpcb_bringup.demo import GraphRun, run_scenario
 from nmpcb_bringup.graph import GraphChoice
+from nmpcb_bringup.launcher import own_domain
 from nmpcb_common.config import config_path
 from nmpcb_controller.controller import MpcParams
-from nmpcb_evaluation.bench.graph import own_domain
 from nmpcb_evaluation.testing import BENT_WALL, BOX, deadlock_scenario
 
 

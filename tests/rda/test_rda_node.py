@@ -46,13 +46,13 @@ def test_the_controller_drives_on_the_rda_plan_without_falling_back():
 
 
 @pytest.fixture
-def node():
+def node(ros_domain):
     """Return a node in this process on its own context, its timer driven by hand."""
     from rclpy.parameter import Parameter
 
     from nmpcb_planner.rda_node import RdaNode
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=48)
+    rclpy.init(context=context, domain_id=ros_domain)
     rda = None
     try:
         rda = RdaNode(context=context, parameter_overrides=[Parameter('goal', value=[40.0, 0.0, 0.0])])

@@ -101,9 +101,9 @@ def test_adapter_parameter_section_names_exactly_the_adapter_parameters():
 
 @pytest.mark.skipif(importlib.util.find_spec('ackermann_msgs') is not None,
                     reason='ackermann_msgs is installed here')
-def test_adapter_node_exits_with_a_clear_message_without_ackermann_msgs():
+def test_adapter_node_exits_with_a_clear_message_without_ackermann_msgs(ros_domain):
     result = subprocess.run([sys.executable, '-m', 'nmpcb_controller.ackermann_adapter_node'],
-                            env=ros_environment(domain_id=93), capture_output=True, text=True, timeout=60)
+                            env=ros_environment(domain_id=ros_domain), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert 'ackermann_msgs is not installed' in result.stderr
     assert 'ros-jazzy-ackermann-msgs' in result.stderr

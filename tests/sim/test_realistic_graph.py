@@ -32,7 +32,7 @@ def position(msg: Odometry) -> np.ndarray:
 def test_the_stack_drives_past_an_obstacle_to_the_goal_under_the_realistic_profile(tmp_path):
     scenario = tmp_path / 'around_the_rock.yaml'
     scenario.write_text(AROUND_THE_ROCK)
-    with Graph(domain_id=87, log_dir=tmp_path) as graph:
+    with Graph(log_dir=tmp_path) as graph:
         graph.subscribe('odom', Odometry)
         graph.subscribe('sim/ground_truth_odom', Odometry)
         graph.subscribe('cmd_vel', TwistStamped)

@@ -181,18 +181,18 @@ def test_collision_is_reported_and_stops_the_car(scenario_file):
         assert front == pytest.approx(20.0, abs=0.1)
 
 
-def test_malformed_scenario_fails_at_start_naming_file_and_field(tmp_path):
+def test_malformed_scenario_fails_at_start_naming_file_and_field(tmp_path, ros_domain):
     bad = tmp_path / 'broken.yaml'
     bad.write_text('start: [0, 0, 0]\ngoal: [1, 1]\n')
     proc = subprocess.run([sys.executable, '-m', 'nmpcb_sim.sim_node', '--ros-args', '-p', f'scenario:={bad}'],
-                          env=ros_environment(domain_id=3), capture_output=True, text=True, timeout=30)
+                          env=ros_environment(domain_id=ros_domain), capture_output=True, text=True, timeout=30)
     assert proc.returncode != 0
     assert str(bad) in proc.stderr + proc.stdout and "'goal'" in proc.stderr + proc.stdout
 
 
-def test_unknown_parameters_are_reported():
+def test_unknown_parameters_are_reported(ros_domain):
     proc = subprocess.Popen([sys.executable, '-m', 'nmpcb_sim.sim_node', '--ros-args', '-p', 'lidar.beems:=10'],
-                            env=ros_environment(domain_id=4), stdout=subprocess.PIPE,
+                            env=ros_environment(domain_id=ros_domain), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
         out = ''

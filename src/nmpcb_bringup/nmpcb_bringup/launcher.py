@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
+import itertools
 import os
 import signal
 import subprocess
@@ -17,14 +19,20 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, TextIO, Tuple
+from typing import Callable, Dict, Iterator, List, Optional, TextIO, Tuple
 
 import yaml
 
 from nmpcb_common.signals import PARENT_DEATH_SIGNAL, STOP_SIGNALS
 
 DEFAULT_DOMAIN_ID = '42'
+# The domains `own_domain` hands out: not 0 (every robot's default) nor the demo's default, and
+# below 101, where the ports of a domain stay under Linux's ephemeral range (another socket may
+# hold those).
+OWN_DOMAINS = tuple(d for d in range(1, 101) if d != int(DEFAULT_DOMAIN_ID))
 _PR_SET_PDEATHSIG = 1
+# Where each process starts its search: spread by pid, then on by one each time.
+_next_domain = itertools.count(os.getpid() * 7)
 
 
 def ros_environment(base: Optional[Dict[str, str]] = None, domain_id: Optional[int] = None) -> Dict[str, str]:
@@ -41,6 +49,29 @@ def ros_environment(base: Optional[Dict[str, str]] = None, domain_id: Optional[i
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     return env
+
+
+@contextlib.contextmanager
+def own_domain() -> Iterator[int]:
+    """Hold, within the block, a ROS domain id that no other graph, test or bench of this machine holds.
+
+    A lock file per id (flock: the kernel lets go with the process), so that the graphs of
+    parallel tests, bench workers and sweeps on one machine never meet; each hold starts the
+    search at the next id, so that nothing left of one graph reaches the next.
+    """
+    locks = Path(tempfile.gettempdir()) / 'nmpcb-ros-domains'
+    locks.mkdir(exist_ok=True)
+    first = next(_next_domain)
+    for k in range(len(OWN_DOMAINS)):
+        domain = OWN_DOMAINS[(first + k) % len(OWN_DOMAINS)]
+        with open(locks / f'{domain}.lock', 'w') as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            yield domain
+            return
+    raise RuntimeError(f'every ROS domain of {OWN_DOMAINS[0]}-{OWN_DOMAINS[-1]} is taken on this machine')
 
 
 @contextlib.contextmanager

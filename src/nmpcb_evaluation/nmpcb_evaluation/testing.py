@@ -6,11 +6,11 @@ The probe node publishes, waits for topics and asserts on what arrives.
         graph.start('ackermann_sim', 'nmpcb_sim.sim_node', params={'scenario': 'default'})
         odom = graph.wait_for('odom', Odometry, lambda m: m.twist.twist.linear.x > 0.5)
 
-Each Graph gets its own ROS_DOMAIN_ID and loopback-only discovery.
+Each Graph holds a ROS domain of its own while it lives (`own_domain`), with loopback-only discovery.
 """
 from __future__ import annotations
 
-import itertools
+import contextlib
 import os
 import sys
 import threading
@@ -23,7 +23,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
-from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, ros_environment
+from nmpcb_bringup.launcher import NodeSpec, ProcessGroup, own_domain, ros_environment
 from nmpcb_common.config import config_path
 from nmpcb_common.geometry import ConvexPolygon
 from nmpcb_common.node import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
@@ -31,7 +31,6 @@ from nmpcb_common.scenario import Scenario
 
 _SENSOR_TOPICS = {'scan', 'imu/data', 'obstacles/polygons'}
 _LATCHED_TOPICS = {'goal_pose', 'sim/status', 'sim/ground_truth', 'tf_static'}
-_domains = itertools.count()
 # mpc_controller for integration tests: a solver needing no compiler, and a deadline for a
 # loaded test machine (timing is the benchmarks' job).
 TEST_CONTROLLER_PARAMS = {'solver': 'ipopt', 'deadline': 0.08}
@@ -79,11 +78,6 @@ def deadlock_scenario(obstacles, name: str) -> Scenario:
                     bounds=np.array([-10.0, -30.0, 70.0, 30.0]), time_limit=90.0)
 
 
-def _test_domain() -> int:
-    """Domains 10-49, spread by pid so parallel pytest processes don't meet."""
-    return 10 + (os.getpid() * 7 + next(_domains)) % 40
-
-
 def default_qos(topic: str) -> QoSProfile:
     """Return the QoS the topic contract gives each topic.
 
@@ -95,9 +89,9 @@ def default_qos(topic: str) -> QoSProfile:
 
 
 class Graph:
-    def __init__(self, config: Optional[str] = 'sim_paper', domain_id: Optional[int] = None,
-                 log_dir: Optional[Path] = None):
-        self.domain_id = _test_domain() if domain_id is None else domain_id
+    def __init__(self, config: Optional[str] = 'sim_paper', log_dir: Optional[Path] = None):
+        self._domain = contextlib.ExitStack()
+        self.domain_id = self._domain.enter_context(own_domain())
         self.params_file = config_path(config) if config else None
         self.env = ros_environment(domain_id=self.domain_id)
         self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -131,6 +125,7 @@ class Graph:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self._spinner.join(timeout=2.0)
+        self._domain.close()
 
     def start(self, name: str, module: str, params: Optional[dict] = None,
               remaps: Optional[dict] = None, params_file: Optional[Path] = None, profile: Optional[Path] = None):

@@ -17,20 +17,18 @@ process at a time, on loopback and on a domain no other graph of that machine ho
 """
 from __future__ import annotations
 
-import fcntl
-import itertools
 import os
 import shutil
 import tempfile
-from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
-from typing import Iterator, List, Optional, Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 
 from nmpcb_bringup.demo import GraphRun, run_scenario
 from nmpcb_bringup.graph import GraphChoice
+from nmpcb_bringup.launcher import own_domain
 from nmpcb_common.config import config_path, profile_path
 from nmpcb_evaluation.bench.jobs import run_jobs
 from nmpcb_evaluation.bench.tables import scenario_of, with_profile
@@ -38,41 +36,11 @@ from nmpcb_sim.generators import FAMILIES, STATIC_FAMILIES
 
 QUICK_JOBS = (('square', 0),)
 DEFAULT_PAIR = ('neural_dubins', 'mdd1')
-# The runs' ROS domains, clear of the test harness's (9, 10-49) and the bag tests' (70-78); all
-# below 101, where the ports of a domain stay under Linux's ephemeral range.
-FIRST_DOMAIN, DOMAINS = 50, 20
-# The robot's share of the graph: what perception, planner and controller cost together.
 # The end of the nodes' output kept with a failed run [characters].
 LOG_TAIL_CHARS = 3000
 FAILED_RUN_KEYS = ('seed', 'outcome', 'check_failures', 'crashed', 'log_tail', 'kept_in')
+# The robot's share of the graph: what perception, planner and controller cost together.
 STACK = ('scan_to_polygons', 'neural_dubins_planner', 'dubins_planner', 'rda_planner', 'mpc_controller')
-
-
-_domains = itertools.count()
-
-
-@contextmanager
-def own_domain() -> Iterator[int]:
-    """Hold, for one run, a ROS domain id that no other graph run on this machine holds.
-
-    A lock file per id (flock: the kernel lets go with the process), so that graphs of
-    different workers, pools or sweeps on one machine never meet; each run starts the search
-    at the next id, so that nothing left of one run reaches the next.
-    """
-    locks = Path(tempfile.gettempdir()) / 'nmpcb-ros-domains'
-    locks.mkdir(exist_ok=True)
-    first = next(_domains)
-    for k in range(DOMAINS):
-        domain = FIRST_DOMAIN + (first + k) % DOMAINS
-        with open(locks / f'{domain}.lock', 'w') as lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                continue
-            yield domain
-            return
-    raise RuntimeError(f'every ROS domain of bench graph ({FIRST_DOMAIN}-{FIRST_DOMAIN + DOMAINS - 1}) '
-                       'is taken on this machine')
 
 
 def _succeeded(summary: dict) -> bool:

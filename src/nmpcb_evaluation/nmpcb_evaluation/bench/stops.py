@@ -23,7 +23,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from nmpcb_bringup.demo import END_STATES, MOVING_SPEED, StatusMonitor
-from nmpcb_bringup.launcher import ros_environment
+from nmpcb_bringup.launcher import own_domain, ros_environment
 from nmpcb_bringup.procstat import RUN_TAG, processes_tagged
 from nmpcb_evaluation.bench.jobs import run_jobs
 
@@ -40,10 +40,6 @@ MOMENT_TIMEOUT_S = 120.0
 # The launcher's own stop is bounded (SIGINT, SIGTERM and SIGKILL of the nodes: 9 s), and a
 # killed node ends the run at once; past this, the launcher counts as hung.
 LAUNCHER_EXIT_S = 40.0
-# A domain per cycle, round robin, clear of the test harness's (9, 10-49), the graph bench's
-# (50-69) and the bag tests' (70-79), and below 101: the ports of a higher domain reach into
-# Linux's ephemeral range, where another socket may hold them.
-FIRST_DOMAIN, DOMAINS = 80, 20
 # A killed launcher's children and its recorder's bag: tests/bringup/test_launcher.py.
 # SIGINT and SIGTERM take one path in the launcher and the nodes (STOP_SIGNALS): --quick sends one of
 # them while the bag flushes and kills a node at start-up; the full bench takes every way at every moment.
@@ -110,13 +106,13 @@ def _signal_launcher(method: str, launcher: subprocess.Popen, tag: str, rng: np.
 
 
 def run_cycle(job: tuple) -> dict:
-    """One start/stop cycle: (method, moment, seed, domain)."""
-    method, moment, seed, domain = job
+    """One start/stop cycle: (method, moment, seed), on a ROS domain of its own."""
+    method, moment, seed = job
     rng = np.random.default_rng(seed)
     tag = uuid.uuid4().hex
     low, high = {'startup': STARTUP_DELAY_S, 'driving': DRIVING_DELAY_S, 'flushing': FLUSHING_DELAY_S}[moment]
     delay = float(rng.uniform(low, high))
-    with tempfile.TemporaryDirectory(prefix='nmpcb-bench-stops-') as tmp:
+    with tempfile.TemporaryDirectory(prefix='nmpcb-bench-stops-') as tmp, own_domain() as domain:
         out = Path(tmp)
         env = {**ros_environment(domain_id=domain), RUN_TAG: tag}
         monitor = StatusMonitor(domain)
@@ -181,5 +177,4 @@ def run_bench(quick: bool = False, scenarios: int = 50, journal: Optional[str] =
         plan = [(method, moment, seed) for seed, (method, moment) in enumerate(QUICK_CYCLES)]
     else:
         plan = cycle_plan(scenarios, seed=0)
-    jobs = [(method, moment, seed, FIRST_DOMAIN + i % DOMAINS) for i, (method, moment, seed) in enumerate(plan)]
-    return [summarise(run_jobs(jobs, run_cycle, 'bench stops', processes=1, journal=journal))]
+    return [summarise(run_jobs(plan, run_cycle, 'bench stops', processes=1, journal=journal))]
