@@ -7,11 +7,13 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonInstanceStamped, PoseStamped, Quaternion
 from nav_msgs.msg import Odometry, Path
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu
 
 from nmpcb_common.cdr import (
     MalformedMessage,
     decode_odometry,
     decode_path,
+    encode_imu,
     encode_odometry,
     encode_path,
     encode_polygon_instance,
@@ -150,3 +152,15 @@ def test_planar_odometry_is_the_message_rclpy_serializes(frame, child):
     assert len(data) == len(serialize_message(msg))
     assert deserialize_message(data, Odometry) == msg
     assert decode_odometry(data).state() == pytest.approx([1.5, -2.0, 3.25, 0.7])
+
+
+@pytest.mark.parametrize('frame', ['imu_link', 'i', 'imu_frame_x'])
+def test_a_planar_imu_reading_is_the_message_rclpy_serializes(frame):
+    msg = Imu()
+    msg.header.stamp, msg.header.frame_id = Time(sec=7, nanosec=8), frame
+    msg.orientation = Quaternion(z=math.sin(-1.2), w=math.cos(-1.2))
+    msg.angular_velocity.z = 0.25
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = -1.5, 0.75, 9.81
+    data = encode_imu(7, 8, frame, -2.4, 0.25, -1.5, 0.75, 9.81)
+    assert len(data) == len(serialize_message(msg))
+    assert deserialize_message(data, Imu) == msg

@@ -1,4 +1,4 @@
-"""The graph's busiest messages straight to and from their CDR bytes: plans, odometry, polygons.
+"""The graph's busiest messages straight to and from their CDR bytes: plans, odometry, IMU, polygons.
 
 rclpy builds a Python object per field on both sides of a topic: a 30-pose nav_msgs/Path is
 over a hundred of them, a nav_msgs/Odometry at 50 Hz about twenty, each message a fraction of a
@@ -264,6 +264,23 @@ def encode_odometry(sec: int, nanosec: int, frame_id: str, child_frame_id: str, 
     out.buf += _ZERO_COVARIANCE
     out.pack('6d', speed, 0.0, 0.0, 0.0, 0.0, yaw_rate, alignment=8)
     out.buf += _ZERO_COVARIANCE
+    return bytes(out.buf)
+
+
+_ZERO_3X3 = bytes(9 * 8)
+
+
+def encode_imu(sec: int, nanosec: int, frame_id: str, yaw: float, yaw_rate: float, accel_x: float, accel_y: float,
+               accel_z: float) -> bytes:
+    """Return a serialized sensor_msgs/Imu of a planar car: heading, yaw rate, acceleration; covariances 0."""
+    out = Writer()
+    out.header(sec, nanosec, frame_id)
+    out.pack('4d', 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2), alignment=8)
+    out.buf += _ZERO_3X3
+    out.pack('3d', 0.0, 0.0, yaw_rate, alignment=8)
+    out.buf += _ZERO_3X3
+    out.pack('3d', accel_x, accel_y, accel_z, alignment=8)
+    out.buf += _ZERO_3X3
     return bytes(out.buf)
 
 

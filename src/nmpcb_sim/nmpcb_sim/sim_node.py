@@ -19,7 +19,7 @@ from sensor_msgs.msg import Imu, LaserScan
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from nmpcb_common.cdr import encode_odometry
+from nmpcb_common.cdr import encode_imu, encode_odometry
 from nmpcb_common.marker_cdr import encode_obstacles
 from nmpcb_common.msgconv import (
     scan_to_msg,
@@ -240,15 +240,10 @@ class AckermannSim(Node):
         # One gyro: the IMU's yaw rate and heading are the ones the odometry integrates (its
         # bias included), as on a car whose odometry fuses the IMU's gyro.
         v, theta = self.sim.state[2], self.sim.odometry[3]
-        msg = Imu()
-        msg.header.stamp = self._stamp()
-        msg.header.frame_id = self.p.imu_frame
-        msg.orientation = yaw_to_quaternion(float(theta))
-        msg.angular_velocity.z = self.sim.odometry_yaw_rate
-        msg.linear_acceleration.x = self.sim.accel
-        msg.linear_acceleration.y = float(v) * self.sim.yaw_rate
-        msg.linear_acceleration.z = self.p.gravity
-        self.imu_pub.publish(msg)
+        stamp = self._stamp()
+        self.imu_pub.publish(encode_imu(stamp.sec, stamp.nanosec, self.p.imu_frame, float(theta),
+                                        float(self.sim.odometry_yaw_rate), float(self.sim.accel),
+                                        float(v) * self.sim.yaw_rate, self.p.gravity))
 
     def _on_clock(self) -> None:
         self.clock_pub.publish(Clock(clock=self._stamp()))
